@@ -1,0 +1,10 @@
+"""riskmarl: risk-aware offline multi-agent reinforcement learning."""
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("riskmarl")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0+unknown"
+
+__all__ = ["__version__"]

@@ -1,0 +1,5 @@
+import sys
+
+from riskmarl.cli import main
+
+sys.exit(main())

@@ -1,0 +1,138 @@
+"""A PettingZoo ``ParallelEnv`` over one episode of the batched core.
+
+Agents are ``uav_0 ... uav_{I-1}``. Every agent observes the full state (the paper's fully
+observable setting), ``state()`` returns it too, and every agent's reward is the shared team
+reward that datasets store and training uses. ``reset(seed=s)`` draws the same episode as slot
+``b`` of a vector environment reset with ``seed=s - b`` (see :mod:`riskmarl.envs.uav`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from riskmarl.envs.config import EnvConfig
+from riskmarl.envs.render import render_rgb
+from riskmarl.envs.uav import VectorUAVEnv
+from riskmarl.errors import ActionError, RiskmarlError
+
+AgentID = str
+
+
+class UAVParallelEnv(ParallelEnv):  # type: ignore[misc]
+    """The grid world for I agents that act simultaneously.
+
+    ``infos[agent]`` holds ``test_reward`` (the paper's test-return term), ``in_risk_region`` and
+    ``risk_event`` (this UAV's), ``mean_aoi``, ``sum_power`` (lambda times the sum of powers,
+    penalties excluded) and ``penalty`` (the risk penalties of this step, all UAVs).
+    """
+
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "name": "riskmarl_uav_v0", "is_parallelizable": True}
+
+    def __init__(self, config: EnvConfig, render_mode: str | None = None) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise RiskmarlError(
+                f"render_mode: {render_mode!r} is not supported; allowed: None or 'rgb_array'"
+            )
+        self.config = config
+        self.render_mode = render_mode
+        self._core = VectorUAVEnv(config, num_envs=1, autoreset=False)
+        self.possible_agents: list[AgentID] = [f"uav_{i}" for i in range(config.n_uavs)]
+        self.agents: list[AgentID] = []
+        self._observation_space = self._core.single_observation_space
+        self._action_space = spaces.Discrete(config.n_actions)
+        self._obs = np.zeros(config.state_dim, dtype=np.float32)
+
+    def observation_space(self, agent: AgentID) -> spaces.Space[Any]:
+        self._check_agent(agent)
+        return self._observation_space
+
+    def action_space(self, agent: AgentID) -> spaces.Space[Any]:
+        self._check_agent(agent)
+        return self._action_space
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[AgentID, np.ndarray], dict[AgentID, dict[str, Any]]]:
+        obs, _ = self._core.reset(seed=seed)
+        self._obs = obs[0]
+        self.agents = self.possible_agents[:]
+        return self._per_agent_obs(), {a: {} for a in self.agents}
+
+    def step(self, actions: dict[AgentID, Any]) -> tuple[
+        dict[AgentID, np.ndarray],
+        dict[AgentID, float],
+        dict[AgentID, bool],
+        dict[AgentID, bool],
+        dict[AgentID, dict[str, Any]],
+    ]:
+        if not self.agents:
+            raise RiskmarlError("step() called before reset() or after the episode ended; call reset() first")
+        for agent in actions:
+            if agent not in self.possible_agents:
+                raise ActionError(f"actions: unknown agent {agent!r}; agents: {', '.join(self.possible_agents)}")
+        joint = np.empty((1, len(self.possible_agents)), dtype=np.int64)
+        for i, agent in enumerate(self.possible_agents):
+            if agent not in actions:
+                raise ActionError(f"actions: no action for {agent}; every agent acts at every step")
+            value = actions[agent]
+            is_int = not isinstance(value, bool) and (
+                isinstance(value, int | np.integer)
+                or (np.ndim(value) == 0 and np.issubdtype(np.asarray(value).dtype, np.integer))
+            )
+            if not is_int:
+                raise ActionError(f"action of {agent}: {value!r} is not an integer in [0, {self.config.n_actions})")
+            if not 0 <= int(value) < self.config.n_actions:
+                raise ActionError(
+                    f"action of {agent}: {int(value)} is outside [0, {self.config.n_actions}) = [0, 5 (M + 1)) "
+                    f"with M = {self.config.n_devices}"
+                )
+            joint[0, i] = int(value)
+        obs, rewards, terms, truncs, info = self._core.step(joint)
+        self._obs = obs[0]
+        reward = float(rewards[0])
+        common = {
+            "test_reward": float(info["test_reward"][0]),
+            "mean_aoi": float(info["mean_aoi"][0]),
+            "sum_power": float(info["sum_power"][0]),
+            "sum_power_w": float(info["sum_power_w"][0]),
+            "penalty": float(info["penalty"][0]),
+        }
+        infos = {
+            agent: {
+                **common,
+                "in_risk_region": bool(info["in_risk_region"][0, i]),
+                "risk_event": bool(info["risk_event"][0, i]),
+            }
+            for i, agent in enumerate(self.agents)
+        }
+        observations = self._per_agent_obs()
+        term, trunc = bool(terms[0]), bool(truncs[0])
+        rewards_d = {a: reward for a in self.agents}
+        terminations = {a: term for a in self.agents}
+        truncations = {a: trunc for a in self.agents}
+        if term or trunc:
+            self.agents = []
+        return observations, rewards_d, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """The full state ``[x_1, y_1, ..., x_I, y_I, A_1, ..., A_M]`` (float32, raw values)."""
+        return self._obs.copy()
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            return None
+        return render_rgb(self.config, self._core.positions[0])
+
+    def close(self) -> None:
+        pass
+
+    def _per_agent_obs(self) -> dict[AgentID, np.ndarray]:
+        return {agent: self._obs.copy() for agent in self.agents}
+
+    def _check_agent(self, agent: AgentID) -> None:
+        if agent not in self.possible_agents:
+            raise RiskmarlError(f"agent: unknown agent {agent!r}; agents: {', '.join(self.possible_agents)}")

@@ -1,0 +1,257 @@
+"""The UAV / IoT grid world as a batched core: B independent episodes stepped at once in numpy.
+
+Dynamics of one step (Sec. VI-A of the paper, in the order of the published experiments):
+
+1. every device's age of information grows, ``A^m <- min(A^m + 1, A_max)`` (eq. (27));
+2. every UAV moves ``move_cells`` cells in its direction, clipped to the grid;
+3. a UAV whose new cell is in the risk region draws the penalty ``P_risk`` with probability
+   ``p_risk``, each UAV on its own;
+4. the device a UAV serves transmits with power
+   ``P = (2^(E/B) - 1) sigma^2 (h^2 + (L_c d)^2) / g_0`` (eqs. (28)-(29)), ``d`` the Euclidean
+   distance in cells between the UAV's new cell and the device, and its AoI is set to 1
+   (eq. (27)); several UAVs may serve the same device;
+5. the team reward is ``r = -mean_m A^m - (lambda sum P + penalties)`` (eq. (30) plus the risk
+   penalty), and the paper's test-return term is ``-mean_m A^m - (lambda sum P + penalties) / I``.
+
+Auto-reset (Gymnasium's "same-step" mode): when an episode ends, the observation returned by
+:meth:`VectorUAVEnv.step` for it is already the first observation of its next episode, and the
+observation that ended it is in ``info["final_obs"]`` (a dense ``[B, state_dim]`` array that, for
+episodes that did not end, equals the returned observation); ``info["_final_obs"]`` marks the
+episodes that ended. All episodes of the paper's scenarios have the same length, so a batch
+started together also ends together.
+
+Randomness (start cells and risk draws) comes only from the seeds given to :meth:`reset`, through
+the counter-based generator of :mod:`riskmarl.envs.rng`: ``reset(seed=s)`` gives episode ``b`` the
+seed ``s + b`` (the Gymnasium convention), and its ``k``-th episode since that reset draws the
+same numbers as the ``k``-th episode of a single environment reset with ``seed=s + b``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+from riskmarl.envs import rng
+from riskmarl.envs.config import DIRECTIONS, N_DIRECTIONS, EnvConfig
+from riskmarl.errors import ActionError, RiskmarlError
+
+
+def power_table(config: EnvConfig) -> np.ndarray:
+    """Transmit power in watts of device m served from cell (x, y): array ``[G, G, M + 1]``.
+
+    Eq. (29) with the LoS gain of eq. (28): ``P = (2^(E/B) - 1) sigma^2 (h^2 + (L_c d)^2) / g_0``.
+    The last column (the "no device" action) is 0.
+    """
+    g = config.grid_size
+    xs, ys = np.meshgrid(np.arange(g), np.arange(g), indexing="ij")  # [G, G]
+    dev = np.asarray(config.devices, dtype=np.float64)  # [M, 2]
+    d2 = (xs[..., None] - dev[:, 0]) ** 2 + (ys[..., None] - dev[:, 1]) ** 2  # [G, G, M] cells^2
+    power = config.power_factor * (config.uav_height_m**2 + config.cell_size_m**2 * d2)
+    return np.concatenate([power, np.zeros((g, g, 1))], axis=-1)
+
+
+class VectorUAVEnv(gym.vector.VectorEnv):  # type: ignore[misc]
+    """B independent episodes of the grid world, stepped as numpy arrays.
+
+    ``reset(seed) -> (obs [B, state_dim] float32, info)``;
+    ``step(actions [B, I] int) -> (obs, rewards [B], terminations [B], truncations [B], info)``,
+    with ``info`` a dict of arrays: ``test_reward`` [B], ``mean_aoi`` [B], ``sum_power`` [B]
+    (lambda times the sum of powers, penalties excluded), ``sum_power_w`` [B] (the sum of powers
+    in watts), ``penalty`` [B],
+    ``in_risk_region`` [B, I], ``risk_event`` [B, I], ``final_obs`` and ``_final_obs``
+    (see the module docstring for auto-reset).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, config: EnvConfig, num_envs: int = 1, autoreset: bool = True) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise RiskmarlError(f"num_envs: {num_envs!r} is not a positive integer; allowed: an integer >= 1")
+        self.config = config
+        self.num_envs = int(num_envs)
+        self.autoreset = autoreset
+        self.n_uavs = config.n_uavs
+        self.n_devices = config.n_devices
+        self.n_actions = config.n_actions
+        self.state_dim = config.state_dim
+
+        high = np.concatenate(
+            [np.full(2 * config.n_uavs, config.grid_size - 1), np.full(config.n_devices, config.aoi_max)]
+        ).astype(np.float32)
+        low = np.concatenate([np.zeros(2 * config.n_uavs), np.ones(config.n_devices)]).astype(np.float32)
+        self.single_observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self.single_action_space = gym.spaces.MultiDiscrete(np.full(config.n_uavs, config.n_actions))
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
+
+        # Precomputed tables: power per (cell, device), risk mask per cell, moves.
+        self._power = power_table(config)  # [G, G, M + 1] watts
+        self._risk_mask = np.zeros((config.grid_size, config.grid_size), dtype=bool)
+        for x, y in config.risk_cells:
+            self._risk_mask[x, y] = True
+        self._start_cells = np.argwhere(~self._risk_mask).astype(np.int64)  # [S, 2] cells outside
+        self._moves = np.asarray(DIRECTIONS, dtype=np.int64) * config.move_cells  # [5, 2]
+        self._rows = np.arange(self.num_envs)[:, None]  # [B, 1]
+
+        b, i, m = self.num_envs, config.n_uavs, config.n_devices
+        self._pos = np.zeros((b, i, 2), dtype=np.int64)  # [B, I, (x, y)]
+        self._aoi = np.ones((b, m + 1), dtype=np.int64)  # [B, M + 1]; column M is a dummy
+        self._t = np.zeros(b, dtype=np.int64)  # step within the episode
+        self._seeds = np.zeros(b, dtype=np.int64)  # per-episode-slot seed
+        self._episodes = np.zeros(b, dtype=np.int64)  # episodes since the last seeded reset
+        self._seeded = False
+        self._needs_reset = True
+
+    # ------------------------------------------------------------------ API
+    def reset(
+        self, *, seed: int | list[int] | np.ndarray | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start new episodes in every slot.
+
+        ``seed`` may be an integer ``s`` (slot ``b`` gets ``s + b``), a sequence of ``B`` seeds, or
+        ``None``: continue with the next episode of each slot's seed (or, on a first reset, draw a
+        seed from the operating system).
+        """
+        if seed is not None:
+            self._seeds = self._check_seeds(seed)
+            self._episodes[:] = 0
+            self._seeded = True
+        elif not self._seeded:
+            self._seeds = entropy_seeds(self.num_envs)
+            self._episodes[:] = 0
+            self._seeded = True
+        else:
+            self._episodes += 1
+        self._reset_slots(np.ones(self.num_envs, dtype=bool))
+        self._needs_reset = False
+        return self._observe(), {}
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self._needs_reset:
+            raise RiskmarlError("step() called before reset() or after the episode ended; call reset() first")
+        acts = self._check_actions(actions)  # [B, I]
+        cfg = self.config
+        device = acts // N_DIRECTIONS  # [B, I]; value M = no device
+        direction = acts % N_DIRECTIONS  # [B, I]
+
+        np.minimum(self._aoi + 1, cfg.aoi_max, out=self._aoi)
+        pos = self._pos + self._moves[direction]  # [B, I, 2]
+        np.clip(pos, 0, cfg.grid_size - 1, out=pos)
+        self._pos = pos
+        x, y = pos[..., 0], pos[..., 1]
+
+        in_risk = self._risk_mask[x, y]  # [B, I]
+        draws = rng.uniform(self._seeds, self._episodes, self._t, self.n_uavs, rng.PURPOSE_RISK)
+        risk_event = in_risk & (draws < cfg.p_risk)  # [B, I]
+        sum_power_w = self._power[x, y, device].sum(axis=1)  # [B] watts
+        sum_power = cfg.power_weight * sum_power_w  # [B]
+        penalty = cfg.risk_penalty * risk_event.sum(axis=1)  # [B]
+        self._aoi[self._rows, device] = 1
+        mean_aoi = self._aoi[:, : self.n_devices].mean(axis=1)  # [B]
+        cost = sum_power + penalty
+        rewards = -mean_aoi - cost
+        test_reward = -mean_aoi - cost / self.n_uavs
+
+        self._t += 1
+        done = self._t >= cfg.episode_length  # [B]
+        if cfg.time_limit_is_terminal:
+            terminations, truncations = done, np.zeros_like(done)
+        else:
+            terminations, truncations = np.zeros_like(done), done
+        obs = self._observe()
+        info: dict[str, Any] = {
+            "test_reward": test_reward,
+            "mean_aoi": mean_aoi,
+            "sum_power": sum_power,
+            "sum_power_w": sum_power_w,
+            "penalty": penalty,
+            "in_risk_region": in_risk,
+            "risk_event": risk_event,
+            "final_obs": obs,
+            "_final_obs": done,
+        }
+        if done.any():
+            if self.autoreset:
+                obs = obs.copy()
+                self._episodes[done] += 1
+                self._reset_slots(done)
+                obs[done] = self._observe()[done]
+            else:
+                self._needs_reset = True
+        return obs, rewards, terminations, truncations, info
+
+    def state(self) -> np.ndarray:
+        """The current states, ``[B, state_dim]`` float32 (the same as the observations)."""
+        return self._observe()
+
+    @property
+    def positions(self) -> np.ndarray:
+        """The UAVs' cells, ``[B, I, 2]`` int64 (a copy)."""
+        return self._pos.copy()
+
+    # ------------------------------------------------------------------ internals
+    def _observe(self) -> np.ndarray:
+        obs = np.empty((self.num_envs, self.state_dim), dtype=np.float32)
+        obs[:, : 2 * self.n_uavs] = self._pos.reshape(self.num_envs, -1)
+        obs[:, 2 * self.n_uavs :] = self._aoi[:, : self.n_devices]
+        return obs
+
+    def _reset_slots(self, mask: np.ndarray) -> None:
+        draws = rng.uniform(self._seeds[mask], self._episodes[mask], 0, self.n_uavs, rng.PURPOSE_START)
+        idx = np.minimum((draws * len(self._start_cells)).astype(np.int64), len(self._start_cells) - 1)
+        self._pos[mask] = self._start_cells[idx]  # [b, I, 2]
+        self._aoi[mask] = 1
+        self._t[mask] = 0
+
+    def _check_seeds(self, seed: Any) -> np.ndarray:
+        arr = np.asarray(seed)
+        if arr.ndim == 0:
+            arr = int(_check_seed_value(seed)) + np.arange(self.num_envs, dtype=np.int64)
+        elif arr.shape != (self.num_envs,):
+            raise RiskmarlError(
+                f"seed: expected an integer or {self.num_envs} integers (one per episode), found shape {arr.shape}"
+            )
+        else:
+            for s in arr.tolist():
+                _check_seed_value(s)
+            arr = arr.astype(np.int64)
+        return arr
+
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        try:
+            acts = np.asarray(actions)
+        except (TypeError, ValueError) as exc:  # ragged lists
+            raise ActionError(f"actions: cannot be read as an array ({exc})") from None
+        expected = (self.num_envs, self.n_uavs)
+        if acts.shape != expected:
+            raise ActionError(
+                f"actions: expected shape {expected} (episodes, UAVs), found shape {acts.shape}"
+            )
+        if not np.issubdtype(acts.dtype, np.integer):
+            if np.issubdtype(acts.dtype, np.floating) and np.all(np.isfinite(acts)) and np.all(acts == np.round(acts)):
+                acts = acts.astype(np.int64)
+            else:
+                raise ActionError(f"actions: expected integers, found dtype {acts.dtype}")
+        if acts.min() < 0 or acts.max() >= self.n_actions:
+            env_i, uav = np.argwhere((acts < 0) | (acts >= self.n_actions))[0]
+            raise ActionError(
+                f"action of uav_{uav} (episode {env_i}): {acts[env_i, uav]} is outside "
+                f"[0, {self.n_actions}) = [0, 5 (M + 1)) with M = {self.n_devices}"
+            )
+        return acts.astype(np.int64, copy=False)
+
+
+def _check_seed_value(seed: Any) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**62:
+        raise RiskmarlError(f"seed: {seed!r} is not an integer in [0, 2^62)")
+    return int(seed)
+
+
+def entropy_seeds(n: int) -> np.ndarray:
+    """``n`` consecutive seeds starting from one drawn from the operating system."""
+    return rng.entropy_seed() + np.arange(n, dtype=np.int64)

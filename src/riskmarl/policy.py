@@ -1,0 +1,111 @@
+"""Greedy policies from per-agent value networks, and their file format.
+
+A policy file is a ``torch.save`` dict with only tensors and plain values, so that it loads with
+``torch.load(..., weights_only=True)``::
+
+    {"format": "riskmarl-policy", "version": 1, "net": NetSpec.to_dict(),
+     "risk_level": xi, "state_dict": {...}, "env_config": EnvConfig.to_dict(), "meta": {...}}
+
+The greedy action of agent i maximises the mean of its N quantile values (with N = 1, the Q-value).
+With quantile midpoints at xi (2 j - 1) / (2 N) this mean is the CVaR_xi estimate of eq. (19).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from riskmarl.envs.config import EnvConfig
+from riskmarl.errors import CheckpointError
+from riskmarl.nets import AgentMLP, NetSpec
+
+POLICY_FORMAT = "riskmarl-policy"
+POLICY_VERSION = 1
+
+
+def greedy_actions(values: torch.Tensor) -> torch.Tensor:
+    """``values [B, I, A, N] -> actions [B, I]``: argmax over actions of the mean over quantiles."""
+    return values.mean(dim=-1).argmax(dim=-1)
+
+
+class QPolicy:
+    """A greedy multi-agent policy: ``act(obs [B, state_dim]) -> actions [B, I]`` (numpy int64)."""
+
+    def __init__(
+        self, net: AgentMLP, env_config: EnvConfig, risk_level: float = 1.0, meta: dict[str, Any] | None = None
+    ) -> None:
+        self.net = net.eval()
+        self.env_config = env_config
+        self.risk_level = risk_level
+        self.meta = dict(meta or {})
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        values = self.net(torch.as_tensor(obs, dtype=torch.float32))  # [B, I, A, N]
+        return greedy_actions(values).numpy().astype(np.int64)
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        save_policy(path, self.net, self.env_config, self.risk_level, self.meta)
+
+
+def atomic_torch_save(obj: Any, path: str | os.PathLike[str]) -> None:
+    """``torch.save`` to a temporary file in the same folder, then rename into place."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_policy(
+    path: str | os.PathLike[str],
+    net: AgentMLP,
+    env_config: EnvConfig,
+    risk_level: float = 1.0,
+    meta: dict[str, Any] | None = None,
+) -> None:
+    atomic_torch_save(
+        {
+            "format": POLICY_FORMAT,
+            "version": POLICY_VERSION,
+            "net": net.spec.to_dict(),
+            "risk_level": float(risk_level),
+            "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()},
+            "env_config": env_config.to_dict(),
+            "meta": dict(meta or {}),
+        },
+        path,
+    )
+
+
+def load_policy(path: str | os.PathLike[str]) -> QPolicy:
+    """Load a policy file (``weights_only=True``, no fallback); a foreign file raises CheckpointError."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such policy file")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # unpickling errors, truncated files, foreign pickles
+        raise CheckpointError(f"{path}: not a riskmarl policy file ({type(exc).__name__}: {str(exc)[:120]})") from None
+    if not isinstance(blob, dict) or blob.get("format") != POLICY_FORMAT:
+        found = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
+        raise CheckpointError(f"{path}: format: expected {POLICY_FORMAT!r}, found {found!r}")
+    if blob.get("version") != POLICY_VERSION:
+        raise CheckpointError(f"{path}: version: expected {POLICY_VERSION}, found {blob.get('version')!r}")
+    try:
+        net = AgentMLP(NetSpec.from_dict(blob["net"]))
+        net.load_state_dict(blob["state_dict"])
+        env_config = EnvConfig.from_dict(blob["env_config"])
+    except (KeyError, TypeError, RuntimeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: inconsistent policy file ({type(exc).__name__}: {str(exc)[:160]})") from None
+    return QPolicy(net, env_config, float(blob.get("risk_level", 1.0)), blob.get("meta"))
