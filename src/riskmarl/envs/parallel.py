@@ -57,7 +57,7 @@ class UAVParallelEnv(ParallelEnv):  # type: ignore[misc]
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[AgentID, np.ndarray], dict[AgentID, dict[str, Any]]]:
-        obs, _ = self._core.reset(seed=seed)
+        obs, _ = self._core.reset(seed=seed, options=options)
         self._obs = obs[0]
         self.agents = self.possible_agents[:]
         return self._per_agent_obs(), {a: {} for a in self.agents}

@@ -113,7 +113,9 @@ class VectorUAVEnv(gym.vector.VectorEnv):  # type: ignore[misc]
 
         ``seed`` may be an integer ``s`` (slot ``b`` gets ``s + b``), a sequence of ``B`` seeds, or
         ``None``: continue with the next episode of each slot's seed (or, on a first reset, draw a
-        seed from the operating system).
+        seed from the operating system). ``options={"positions": cells}`` with cells of shape
+        ``[B, I, 2]`` (or ``[I, 2]`` for every slot) places the UAVs there instead of drawing
+        start cells (any cell of the grid, the risk region included); later auto-resets draw again.
         """
         if seed is not None:
             self._seeds = self._check_seeds(seed)
@@ -126,6 +128,8 @@ class VectorUAVEnv(gym.vector.VectorEnv):  # type: ignore[misc]
         else:
             self._episodes += 1
         self._reset_slots(np.ones(self.num_envs, dtype=bool))
+        if options and options.get("positions") is not None:  # other option keys are ignored
+            self._pos[:] = self._check_positions(options["positions"])
         self._needs_reset = False
         return self._observe(), {}
 
@@ -221,6 +225,25 @@ class VectorUAVEnv(gym.vector.VectorEnv):  # type: ignore[misc]
                 _check_seed_value(s)
             arr = arr.astype(np.int64)
         return arr
+
+    def _check_positions(self, positions: Any) -> np.ndarray:
+        arr = np.asarray(positions)
+        shape = (self.num_envs, self.n_uavs, 2)
+        if arr.shape == shape[1:]:
+            arr = np.broadcast_to(arr, shape)
+        if arr.shape != shape or not np.issubdtype(arr.dtype, np.integer):
+            raise RiskmarlError(
+                f"reset options: positions: expected integer cells of shape {shape} or {shape[1:]}, "
+                f"found shape {arr.shape} of dtype {arr.dtype}"
+            )
+        g = self.config.grid_size
+        if arr.min() < 0 or arr.max() >= g:
+            bad = arr[np.any((arr < 0) | (arr >= g), axis=-1)][0]
+            raise RiskmarlError(
+                f"reset options: positions: cell ({bad[0]}, {bad[1]}) is outside the {g}x{g} grid; "
+                f"allowed: 0 <= x, y <= {g - 1}"
+            )
+        return arr.astype(np.int64)
 
     def _check_actions(self, actions: Any) -> np.ndarray:
         try:
