@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Set up .venv and run the main job on its defaults: a quick reproduction of Table III.
+# Set up .venv and run the main job on its defaults (currently: a short demo episode).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
