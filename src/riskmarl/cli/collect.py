@@ -1,0 +1,108 @@
+"""``riskmarl collect``: run a behaviour policy and write an offline dataset file."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from riskmarl.cli.common import add_scenario_arguments, scenario_from_args
+from riskmarl.configs import add_config_arguments, overrides_from_args
+from riskmarl.data import BEHAVIOURS, behaviour_policy_path, collect_dataset, dataset_card, format_card, load_dataset
+from riskmarl.data.collect import DEFAULT_EPSILON
+from riskmarl.data.online_dqn import OnlineDQNConfig
+from riskmarl.errors import ConfigError
+
+DQN_PREFIX = "dqn-"
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "collect",
+        help="collect an offline dataset with a behaviour policy (default: the paper's online DQN)",
+        description=(
+            "Run a behaviour policy in the grid world and write a slice of its transitions as an HDF5 "
+            "dataset (Minari / D4RL array names), then print the dataset's card. The paper's datasets: "
+            "--behaviour online-dqn --episodes 300 --fraction 0.16 (or 0.06) --start 0.5. The same seed "
+            "gives the same arrays, byte for byte. See docs/datasets.md."
+        ),
+    )
+    p.add_argument("--out", required=True, type=Path, help="dataset file to write (HDF5, e.g. data/d16.h5)")
+    p.add_argument(
+        "--behaviour",
+        choices=BEHAVIOURS,
+        default="online-dqn",
+        help=(
+            "behaviour policy: online-dqn (the paper's: independent DQN trained while it acts; its final "
+            "networks are saved as FILE.policy.pt), replay (all experience of that run), random (uniform "
+            "actions), expert / medium (epsilon-greedy rollouts of --policy) (default online-dqn)"
+        ),
+    )
+    p.add_argument("--episodes", type=int, default=300, help="episodes the behaviour policy runs (default 300)")
+    p.add_argument(
+        "--fraction",
+        type=float,
+        default=None,
+        help="share of all transitions kept, in (0, 1] (default 0.16; replay keeps everything)",
+    )
+    p.add_argument(
+        "--start",
+        type=float,
+        default=None,
+        help="where the kept slice starts, as a share of all transitions, in [0, 1) (default 0.5; replay 0)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of everything (default 0)")
+    p.add_argument("--policy", type=Path, default=None, help="policy file rolled out by expert / medium")
+    p.add_argument(
+        "--epsilon",
+        type=float,
+        default=None,
+        help=(
+            "exploration rate of expert / medium rollouts, in [0, 1] (default "
+            + ", ".join(f"{k} {v:g}" for k, v in DEFAULT_EPSILON.items())
+            + ")"
+        ),
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_scenario_arguments(p)
+    add_config_arguments(p, OnlineDQNConfig, "online DQN behaviour policy (online-dqn and replay)", prefix=DQN_PREFIX)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    env = scenario_from_args(args)
+    out: Path = args.out
+    if out.exists() and not args.overwrite:
+        raise ConfigError(f"--out: {out} exists; allowed: a new path, or pass --overwrite")
+    if out.is_dir():
+        raise ConfigError(f"--out: {out} is a folder; allowed: a file path such as {out / 'dataset.h5'}")
+    options: dict[str, Any] = {}
+    dqn = overrides_from_args(args, OnlineDQNConfig, prefix=DQN_PREFIX)
+    if args.behaviour in ("online-dqn", "replay"):
+        options.update(dqn)
+    elif dqn:
+        raise ConfigError(f"--{DQN_PREFIX}*: only for online-dqn and replay, found them with {args.behaviour}")
+    if args.behaviour in ("expert", "medium"):
+        if args.policy is None:
+            raise ConfigError(f"--policy: missing; --behaviour {args.behaviour} rolls out a policy file")
+        options["policy"] = args.policy
+        if args.epsilon is not None:
+            options["epsilon"] = args.epsilon
+    elif args.policy is not None or args.epsilon is not None:
+        raise ConfigError(f"--policy/--epsilon: only for expert and medium, found them with {args.behaviour}")
+    path = collect_dataset(
+        env,
+        out,
+        behaviour=args.behaviour,
+        fraction=args.fraction,
+        start=args.start,
+        episodes=args.episodes,
+        seed=args.seed,
+        progress=not args.no_progress,
+        **options,
+    )
+    print(format_card(dataset_card(load_dataset(path)), title=f"wrote {path}"))
+    if args.behaviour in ("online-dqn", "replay"):
+        print(f"behaviour policy (MA-DQN online): {behaviour_policy_path(path)}")
+    return 0

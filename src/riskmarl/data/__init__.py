@@ -1,0 +1,32 @@
+"""Offline datasets: behaviour-policy collection, the HDF5 dataset file, its card and checks.
+
+Public API (``docs/datasets.md`` is the user guide):
+
+- :class:`OfflineDataset`: the arrays (Minari / D4RL names) and metadata;
+  ``dataset.env_config`` is the :class:`~riskmarl.envs.EnvConfig` it was collected in.
+- :func:`load_dataset` ``(path, expected_env=None)``: read and validate (raises
+  :class:`~riskmarl.errors.DatasetError`); :func:`save_dataset` ``(dataset, path)``: atomic write.
+- :func:`collect_dataset` ``(env_config, out, behaviour="online-dqn", fraction=None, start=None,
+  episodes=300, seed=0, progress=True, **behaviour_options) -> Path``.
+- :func:`behaviour_policy_path` ``(dataset_path)``: where ``online-dqn`` saves its final networks.
+- :func:`dataset_card` / :func:`format_card`: the dataset's statistics.
+"""
+
+from riskmarl.data.card import dataset_card, format_card
+from riskmarl.data.collect import BEHAVIOURS, behaviour_policy_path, collect_dataset, slice_rows
+from riskmarl.data.dataset import OfflineDataset, arrays_sha256, load_dataset, save_dataset
+from riskmarl.data.online_dqn import OnlineDQNConfig
+
+__all__ = [
+    "BEHAVIOURS",
+    "OfflineDataset",
+    "OnlineDQNConfig",
+    "arrays_sha256",
+    "behaviour_policy_path",
+    "collect_dataset",
+    "dataset_card",
+    "format_card",
+    "load_dataset",
+    "save_dataset",
+    "slice_rows",
+]

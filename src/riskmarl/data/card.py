@@ -1,0 +1,132 @@
+"""The dataset card: what a dataset holds and how good its behaviour policy was.
+
+Definitions (the paper's, see ``docs/datasets.md``):
+
+- **behaviour return**: over the complete episodes in the dataset, the episode sum of
+  ``test_reward`` (the paper's test-return quantity ``-mean AoI - (lambda sum P + penalties) / I``)
+  divided by 1000, as the paper's figures and Table III report it; the card gives its mean, its
+  CVaR_0.15 (the mean of the worst ``ceil(0.15 n)`` of the ``n`` episode returns), min and max.
+  The same statistics of the team reward (what the learners train on) are under ``team_return``.
+- **violation rate**: the share of steps at which at least one UAV is in the risk region.
+- **action coverage**: the share of the ``n_actions ** I`` joint actions that occur at least once;
+  ``per_agent`` gives each UAV's share of its ``n_actions`` actions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from riskmarl.data.dataset import OfflineDataset
+
+#: The CVaR level of the card (the paper's Table III).
+CARD_CVAR_LEVEL = 0.15
+
+
+def cvar(values: np.ndarray, level: float = CARD_CVAR_LEVEL) -> float:
+    """Mean of the worst ``ceil(level * n)`` values (the lower tail); NaN when ``values`` is empty."""
+    if values.size == 0:
+        return math.nan
+    k = max(1, math.ceil(level * values.size - 1e-9))
+    return float(np.sort(values)[:k].mean())
+
+
+def _stats(values: np.ndarray) -> dict[str, float | int]:
+    if values.size == 0:
+        return {"episodes": 0, "mean": math.nan, "cvar_0.15": math.nan, "min": math.nan, "max": math.nan}
+    return {
+        "episodes": int(values.size),
+        "mean": float(values.mean()),
+        "cvar_0.15": cvar(values),
+        "min": float(values.min()),
+        "max": float(values.max()),
+    }
+
+
+def dataset_card(ds: OfflineDataset) -> dict[str, Any]:
+    """The card of a dataset as a JSON-ready dict (see the module docstring)."""
+    env = ds.env_config
+    episodes = ds.episodes()
+    complete = [(a, b) for a, b, done in episodes if done]
+    test_returns = np.array([ds.infos["test_reward"][a:b].astype(np.float64).sum() for a, b in complete]) / 1000.0
+    team_returns = np.array([ds.rewards[a:b].astype(np.float64).sum() for a, b in complete]) / 1000.0
+    n_actions = env.n_actions
+    joint = {tuple(row) for row in ds.actions.tolist()}
+    n_joint = n_actions**env.n_uavs
+    per_agent = [int(np.unique(ds.actions[:, i]).size) for i in range(env.n_uavs)]
+    meta = ds.metadata
+    behaviour = dict(meta.get("behaviour", {}))
+    behaviour.pop("config", None)
+    return {
+        "transitions": ds.n_transitions,
+        "episodes": {"complete": len(complete), "partial": len(episodes) - len(complete)},
+        "scenario": {
+            "n_uavs": env.n_uavs,
+            "n_devices": env.n_devices,
+            "state_dim": env.state_dim,
+            "n_actions": n_actions,
+            "risk_penalty": env.risk_penalty,
+            "power_weight": env.power_weight,
+            "episode_length": env.episode_length,
+        },
+        "behaviour": behaviour,
+        "behaviour_config": meta.get("behaviour", {}).get("config"),
+        "slice": meta.get("slice"),
+        "seed": meta.get("seed"),
+        "package_version": meta.get("package_version"),
+        "behaviour_return": {"units": "episode sum of test_reward / 1000 (the paper's)", **_stats(test_returns)},
+        "team_return": {"units": "episode sum of rewards / 1000", **_stats(team_returns)},
+        "violation_rate": float(ds.infos["in_risk_region"].any(axis=1).mean()),
+        "risk_event_rate": float(ds.infos["risk_event"].any(axis=1).mean()),
+        "mean_aoi": float(ds.infos["mean_aoi"].mean()),
+        "mean_sum_power": float(ds.infos["sum_power"].mean()),
+        "action_coverage": {
+            "joint": len(joint) / n_joint,
+            "distinct_joint_actions": len(joint),
+            "joint_actions": n_joint,
+            "per_agent": [n / n_actions for n in per_agent],
+        },
+        "sha256": meta.get("sha256"),
+    }
+
+
+def format_card(card: dict[str, Any], title: str = "dataset") -> str:
+    """The card as readable text."""
+    sc, ret, team, cov = card["scenario"], card["behaviour_return"], card["team_return"], card["action_coverage"]
+    sl = card.get("slice") or {}
+    beh = card["behaviour"]
+    lines = [
+        f"{title}",
+        f"  scenario        {sc['n_uavs']} UAVs, {sc['n_devices']} devices, state_dim {sc['state_dim']}, "
+        f"{sc['n_actions']} actions per UAV, P_risk {sc['risk_penalty']:g}, lambda {sc['power_weight']:g}",
+        f"  behaviour       {beh.get('name')}"
+        + (f" (policy file {beh['policy_file']})" if beh.get("policy_file") else "")
+        + (f", epsilon {beh['epsilon']:g}" if "epsilon" in beh else ""),
+        f"  seed            {card.get('seed')}   package {card.get('package_version')}",
+    ]
+    if {"first_row", "n_rows", "total_transitions", "fraction", "start", "episodes"} <= set(sl):
+        lines.append(
+            f"  slice           rows {sl.get('first_row')} .. {sl.get('first_row', 0) + sl.get('n_rows', 0) - 1} of "
+            f"{sl.get('total_transitions')} (fraction {sl.get('fraction'):g}, start {sl.get('start'):g}, "
+            f"{sl.get('episodes')} episodes run)"
+        )
+    lines += [
+        f"  transitions     {card['transitions']}",
+        f"  episodes        {card['episodes']['complete']} complete, {card['episodes']['partial']} partial",
+        f"  test return     mean {ret['mean']:.4f}   CVaR_0.15 {ret['cvar_0.15']:.4f}   "
+        f"min {ret['min']:.4f}   max {ret['max']:.4f}   (episode sum of test_reward / 1000)",
+        f"  team return     mean {team['mean']:.4f}   CVaR_0.15 {team['cvar_0.15']:.4f}   "
+        f"min {team['min']:.4f}   max {team['max']:.4f}   (episode sum of rewards / 1000)",
+        f"  violation rate  {100 * card['violation_rate']:.2f} % of steps with a UAV in the risk region "
+        f"({100 * card['risk_event_rate']:.2f} % with a risk event)",
+        f"  mean AoI        {card['mean_aoi']:.3f}   mean lambda*sum P {card['mean_sum_power']:.4f}",
+        f"  action coverage {100 * cov['joint']:.2f} % of joint actions ({cov['distinct_joint_actions']} of "
+        f"{cov['joint_actions']}); per UAV " + ", ".join(f"{100 * c:.1f} %" for c in cov["per_agent"]),
+        f"  sha256          {card.get('sha256')}",
+    ]
+    return "\n".join(lines)
+
+
+__all__ = ["CARD_CVAR_LEVEL", "cvar", "dataset_card", "format_card"]

@@ -1,0 +1,365 @@
+"""Behaviour policies and dataset collection (Sec. VI-B of the paper).
+
+Behaviours (``docs/datasets.md`` describes each):
+
+- ``online-dqn`` (the paper's): online independent DQN trained while it acts
+  (:mod:`riskmarl.data.online_dqn`); the dataset is the slice ``[start, start + fraction)`` of its
+  experience (by default 16 % starting at the midpoint, as published). Its final networks are
+  saved beside the dataset as a policy file (:func:`behaviour_policy_path`).
+- ``replay``: the same run, all of its experience (fraction 1, start 0).
+- ``random``: uniform random joint actions.
+- ``expert`` / ``medium``: epsilon-greedy rollouts of a trained policy file (any riskmarl policy,
+  e.g. the one ``online-dqn`` saves); the two differ only in the default epsilon and in the name
+  recorded in the metadata. For a "medium" dataset in the D4RL sense, pass a partially trained
+  policy.
+
+The rollouts that need no learning (random, expert, medium) step up to ``rollout_batch``
+episodes at once through the batched environment, with one forward pass per step for all of them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Literal, get_args
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from riskmarl import __version__
+from riskmarl.data.dataset import FORMAT_NAME, FORMAT_VERSION, OfflineDataset, save_dataset
+from riskmarl.data.online_dqn import Experience, OnlineDQNConfig, run_online_dqn
+from riskmarl.envs import EnvConfig, VectorUAVEnv, resolve
+from riskmarl.errors import ConfigError
+from riskmarl.policy import QPolicy, load_policy, save_policy
+
+Behaviour = Literal["online-dqn", "random", "expert", "medium", "replay"]
+BEHAVIOURS: tuple[str, ...] = get_args(Behaviour)
+
+#: Default slice of each behaviour: (fraction, start).
+DEFAULT_SLICE: dict[str, tuple[float, float]] = {
+    "online-dqn": (0.16, 0.5),
+    "random": (0.16, 0.5),
+    "expert": (0.16, 0.5),
+    "medium": (0.16, 0.5),
+    "replay": (1.0, 0.0),
+}
+
+#: Default exploration rate of the epsilon-greedy policy tiers.
+DEFAULT_EPSILON: dict[str, float] = {"expert": 0.05, "medium": 0.3}
+
+#: Episodes stepped at once by the batched rollouts (random, expert, medium).
+DEFAULT_ROLLOUT_BATCH = 1000
+
+
+def behaviour_policy_path(dataset_path: str | os.PathLike[str]) -> Path:
+    """Where the online behaviour policy of a dataset is saved: ``FILE.h5 -> FILE.policy.pt``.
+
+    The last suffix of the dataset's name is replaced (``runs/d.v2.h5 -> runs/d.v2.policy.pt``);
+    a name without a suffix gets ``.policy.pt`` appended.
+    """
+    path = Path(dataset_path)
+    return path.with_name(path.stem + ".policy.pt") if path.suffix else path.with_name(path.name + ".policy.pt")
+
+
+def slice_rows(total: int, fraction: float, start: float) -> tuple[int, int]:
+    """``(first_row, n_rows)`` of the slice: ``n_rows = round(fraction * total)`` rows from
+    ``first_row = round(start * total)``. E.g. 30,000 transitions, fraction 0.16, start 0.5:
+    rows 15,000 .. 19,799 (4,800 rows); fraction 0.06: 1,800 rows.
+    """
+    for name, value in (("fraction", fraction), ("start", start)):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise ConfigError(f"{name}: {value!r} is not a number")
+    if not 0.0 < fraction <= 1.0:
+        raise ConfigError(f"fraction: {fraction} is out of range; allowed: a number in (0, 1]")
+    if not 0.0 <= start < 1.0:
+        raise ConfigError(f"start: {start} is out of range; allowed: a number in [0, 1)")
+    first = round(start * total)
+    n_rows = round(fraction * total)
+    if n_rows < 1:
+        raise ConfigError(
+            f"fraction: {fraction} of {total} transitions is {fraction * total:g} rows; allowed: at least 1 row"
+        )
+    if first + n_rows > total:
+        raise ConfigError(
+            f"fraction: {fraction} starting at start = {start} needs rows {first} .. {first + n_rows - 1} but the "
+            f"run has {total} transitions (rows 0 .. {total - 1}); allowed: fraction + start <= 1"
+        )
+    return first, n_rows
+
+
+# ---------------------------------------------------------------------------------------- rollouts
+ActFn = Callable[[np.ndarray], np.ndarray]  # obs [B, S] -> actions [B, I]
+
+
+def rollout(
+    env_config: EnvConfig,
+    act: ActFn | None,
+    episodes: int,
+    seed: int,
+    epsilon: float,
+    rollout_batch: int = DEFAULT_ROLLOUT_BATCH,
+    progress: bool = True,
+    desc: str = "collect",
+) -> Experience:
+    """Epsilon-greedy rollouts of ``act`` (uniform random actions when ``act`` is None).
+
+    Episode ``e`` (0-based) runs in the environment seeded ``seed + e``; up to ``rollout_batch``
+    episodes are stepped at once. Exploration draws come from ``numpy.random.default_rng(seed)``,
+    one uniform and one random action per agent, step and episode. Rows are in episode order.
+    """
+    n_agents, n_actions, length = env_config.n_uavs, env_config.n_actions, env_config.episode_length
+    log = Experience.empty(env_config, episodes * length)
+    rng = np.random.default_rng(seed)
+    bar = _bar(episodes * length, desc, "step", progress)
+    returns: list[float] = []
+    for first in range(0, episodes, rollout_batch):
+        batch = min(rollout_batch, episodes - first)
+        env = VectorUAVEnv(env_config, num_envs=batch)
+        obs, _ = env.reset(seed=seed + first)  # [b, S]
+        rows = (first + np.arange(batch)) * length  # [b] first row of each episode
+        ep_return = np.zeros(batch)
+        for t in range(length):
+            random_actions = rng.integers(0, n_actions, (batch, n_agents))  # [b, I]
+            explore = rng.random((batch, n_agents)) < epsilon  # [b, I]
+            actions = random_actions if act is None or explore.all() else np.where(explore, random_actions, act(obs))
+            next_obs, reward, term, trunc, info = env.step(actions)
+            log.record(rows + t, obs, actions, reward, term, trunc, info)
+            ep_return += info["test_reward"]
+            obs = next_obs
+            bar.update(batch)
+        returns.extend(ep_return.tolist())
+        bar.set_postfix(test_return=f"{np.mean(returns) / 1000:.3f}")
+    bar.close()
+    return log
+
+
+def _bar(total: int, desc: str, unit: str, progress: bool) -> tqdm:  # type: ignore[type-arg]
+    return tqdm(total=total, desc=desc, unit=unit, disable=not progress or not sys.stderr.isatty(), leave=False)
+
+
+# ---------------------------------------------------------------------------------------- collection
+def collect_dataset(
+    env_config: EnvConfig | str,
+    out: str | os.PathLike[str],
+    behaviour: str = "online-dqn",
+    fraction: float | None = None,
+    start: float | None = None,
+    episodes: int = 300,
+    seed: int = 0,
+    progress: bool = True,
+    **behaviour_options: Any,
+) -> Path:
+    """Run a behaviour policy for ``episodes`` episodes and save a slice of its transitions.
+
+    Args:
+        env_config: the environment (a config, or a preset name such as ``"paper-2uav"``).
+        out: the dataset file to write (HDF5, written atomically; an existing file is replaced).
+        behaviour: ``"online-dqn"`` (the paper's), ``"replay"``, ``"random"``, ``"expert"`` or
+            ``"medium"`` (see the module docstring).
+        fraction: share of all ``episodes x episode_length`` transitions kept, in (0, 1]
+            (None: 0.16, or 1 for ``replay``).
+        start: where the slice begins, as a share of all transitions, in [0, 1)
+            (None: 0.5, or 0 for ``replay``, which accepts only the whole run).
+        episodes: episodes the behaviour policy runs.
+        seed: seeds everything: network initialisation (``torch.manual_seed``), exploration and
+            minibatches (``numpy.random.default_rng``) and the environment (episode ``e`` of the
+            batched tiers uses ``seed + e``; the online run resets once with ``seed``). The same
+            seed gives the same arrays, byte for byte, on the same machine and PyTorch build.
+        progress: show a tqdm bar with the episode test return (only on a terminal).
+        **behaviour_options: ``online-dqn`` / ``replay``: ``config=OnlineDQNConfig(...)`` or
+            any of its fields (``lr=3e-4``, ...). ``expert`` / ``medium``: ``policy`` (a policy
+            file or a :class:`~riskmarl.policy.QPolicy`, required), ``epsilon`` (default 0.05 /
+            0.3), ``rollout_batch``. ``random``: ``rollout_batch``.
+
+    Returns:
+        The path of the dataset. With ``online-dqn`` and ``replay`` the final online networks are
+        also saved at :func:`behaviour_policy_path` ``(out)`` and named in
+        ``metadata["behaviour"]["policy_file"]``.
+    """
+    env = resolve(env_config) if isinstance(env_config, str) else env_config
+    if not isinstance(env, EnvConfig):
+        raise ConfigError(f"env_config: {env_config!r} is not an EnvConfig or a preset name")
+    if behaviour not in BEHAVIOURS:
+        raise ConfigError(f"behaviour: {behaviour!r} is not known; allowed: {', '.join(BEHAVIOURS)}")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ConfigError(f"episodes: {episodes!r} is out of range; allowed: an integer >= 1")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**62:
+        raise ConfigError(f"seed: {seed!r} is out of range; allowed: an integer in [0, 2^62)")
+    default_fraction, default_start = DEFAULT_SLICE[behaviour]
+    if behaviour == "replay" and (fraction not in (None, 1.0) or start not in (None, 0.0)):
+        raise ConfigError(
+            f"fraction/start: replay keeps the whole run, found fraction={fraction}, start={start}; "
+            "allowed: leave them out (or fraction 1, start 0), or use behaviour online-dqn for a slice"
+        )
+    fraction = default_fraction if fraction is None else fraction
+    start = default_start if start is None else start
+    total = episodes * env.episode_length
+    first_row, n_rows = slice_rows(total, fraction, start)
+    out = Path(out)
+
+    behaviour_meta: dict[str, Any] = {"name": behaviour}
+    if behaviour in ("online-dqn", "replay"):
+        config = _dqn_config(behaviour, behaviour_options)
+        returns: list[float] = []
+        bar = _bar(episodes, f"collect {behaviour}", "episode", progress)
+
+        def on_episode(index: int, test_return: float) -> None:
+            returns.append(test_return)
+            bar.update(1)
+            bar.set_postfix(test_return=f"{test_return / 1000:.3f}", last10=f"{np.mean(returns[-10:]) / 1000:.3f}")
+
+        try:
+            log, agents = run_online_dqn(env, config, episodes, seed, on_episode)
+        finally:
+            bar.close()
+        policy_path = behaviour_policy_path(out)
+        behaviour_meta.update(
+            algorithm="independent DQN (online), one Q-network per UAV on the full state",
+            config=config.to_dict(),
+            shared_minibatch=True,
+            policy_file=policy_path.name,
+        )
+        save_policy(
+            policy_path,
+            agents.policy_net(),
+            env,
+            1.0,
+            meta={
+                "source": "riskmarl collect (online-dqn behaviour policy)",
+                "label": "MA-DQN (online)",
+                "dataset": out.name,
+                "episodes": episodes,
+                "seed": seed,
+                "config": config.to_dict(),
+            },
+        )
+    else:
+        rollout_batch = behaviour_options.pop("rollout_batch", DEFAULT_ROLLOUT_BATCH)
+        if isinstance(rollout_batch, bool) or not isinstance(rollout_batch, int) or rollout_batch < 1:
+            raise ConfigError(f"rollout_batch: {rollout_batch!r} is out of range; allowed: an integer >= 1")
+        act: ActFn | None = None
+        epsilon = 1.0
+        if behaviour in ("expert", "medium"):
+            policy, policy_meta = _policy_option(behaviour_options, env)
+            epsilon = behaviour_options.pop("epsilon", DEFAULT_EPSILON[behaviour])
+            if isinstance(epsilon, bool) or not isinstance(epsilon, int | float) or not 0.0 <= epsilon <= 1.0:
+                raise ConfigError(f"epsilon: {epsilon!r} is out of range; allowed: a number in [0, 1]")
+            act = policy.act
+            behaviour_meta.update(policy_meta, epsilon=float(epsilon))
+        _no_more_options(behaviour, behaviour_options)
+        behaviour_meta["rollout_batch"] = rollout_batch
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            log = rollout(env, act, episodes, seed, float(epsilon), rollout_batch, progress, f"collect {behaviour}")
+        finally:
+            torch.set_num_threads(threads)
+
+    rows = slice(first_row, first_row + n_rows)
+    dones = np.logical_or(log.terminals, log.truncations)
+    metadata: dict[str, Any] = {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "n_transitions": n_rows,
+        "env_config": env.to_dict(),
+        "behaviour": behaviour_meta,
+        "slice": {
+            "fraction": float(fraction),
+            "start": float(start),
+            "first_row": first_row,
+            "n_rows": n_rows,
+            "total_transitions": total,
+            "episodes": episodes,
+            "first_row_starts_episode": bool(first_row == 0 or dones[first_row - 1]),
+        },
+        "seed": seed,
+        "package_version": __version__,
+        "created_by": "riskmarl.data.collect_dataset",
+        "sha256": "",
+    }
+    dataset = OfflineDataset(
+        observations=log.observations[rows].copy(),
+        actions=log.actions[rows].copy(),
+        rewards=log.rewards[rows].copy(),
+        next_observations=log.next_observations[rows].copy(),
+        terminals=log.terminals[rows].copy(),
+        truncations=log.truncations[rows].copy(),
+        infos={name: arr[rows].copy() for name, arr in log.infos.items()},
+        metadata=metadata,
+    )
+    return save_dataset(dataset, out)
+
+
+def _dqn_config(behaviour: str, options: dict[str, Any]) -> OnlineDQNConfig:
+    config = options.pop("config", None)
+    if config is None:
+        config = OnlineDQNConfig()
+    elif not isinstance(config, OnlineDQNConfig):
+        raise ConfigError(f"config: {config!r} is not an OnlineDQNConfig")
+    names = {f.name for f in dataclasses.fields(OnlineDQNConfig)}
+    fields = {k: options.pop(k) for k in list(options) if k in names}
+    _no_more_options(behaviour, options, extra=sorted(names))
+    return dataclasses.replace(config, **fields) if fields else config
+
+
+def _policy_option(options: dict[str, Any], env: EnvConfig) -> tuple[QPolicy, dict[str, Any]]:
+    source = options.pop("policy", None)
+    if source is None:
+        raise ConfigError("policy: missing; the expert and medium behaviours need a policy file (--policy FILE)")
+    meta: dict[str, Any] = {}
+    if isinstance(source, QPolicy):
+        policy = source
+        meta["policy_file"] = None
+    else:
+        path = Path(source)
+        policy = load_policy(path)
+        meta["policy_file"] = path.name
+        meta["policy_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+    spec = policy.net.spec
+    for name, found, expected in (
+        ("n_agents", spec.n_agents, env.n_uavs),
+        ("in_dim (state_dim = 2 I + M)", spec.in_dim, env.state_dim),
+        ("n_actions", spec.n_actions, env.n_actions),
+    ):
+        if found != expected:
+            raise ConfigError(
+                f"policy: network {name} is {found} but the environment needs {expected}; "
+                "allowed: a policy trained on this scenario"
+            )
+    meta["policy_risk_level"] = policy.risk_level
+    meta["policy_meta"] = json.loads(json.dumps(policy.meta, default=str))
+    return policy, meta
+
+
+def _no_more_options(behaviour: str, options: dict[str, Any], extra: list[str] | None = None) -> None:
+    if options:
+        allowed = {
+            "online-dqn": "config or fields of OnlineDQNConfig",
+            "replay": "config or fields of OnlineDQNConfig",
+            "random": "rollout_batch",
+            "expert": "policy, epsilon, rollout_batch",
+            "medium": "policy, epsilon, rollout_batch",
+        }[behaviour]
+        if extra:
+            allowed += f" ({', '.join(extra)})"
+        raise ConfigError(f"{', '.join(sorted(options))}: unknown option of behaviour {behaviour}; allowed: {allowed}")
+
+
+__all__ = [
+    "BEHAVIOURS",
+    "DEFAULT_EPSILON",
+    "DEFAULT_SLICE",
+    "Behaviour",
+    "behaviour_policy_path",
+    "collect_dataset",
+    "rollout",
+    "slice_rows",
+]

@@ -1,0 +1,406 @@
+"""Offline datasets: the arrays, their metadata, the HDF5 file and its validation.
+
+A dataset is a contiguous run of transitions of a behaviour policy (see :mod:`riskmarl.data.collect`)
+stored with the names of Minari / D4RL. The file layout (``docs/datasets.md`` has the full
+description)::
+
+    /observations        [T, S] float32      S = 2 I + M, the state [x_1, y_1, ..., A_1, ..., A_M]
+    /actions             [T, I] int64        the joint action, each in [0, 5 (M + 1))
+    /rewards             [T]    float32      the team reward (eq. (30) plus the risk penalty)
+    /next_observations   [T, S] float32      the true next state (the final state at an episode end)
+    /terminals           [T]    bool         the environment's terminations
+    /truncations         [T]    bool         the environment's truncations
+    /infos/in_risk_region [T, I] bool, /infos/risk_event [T, I] bool,
+    /infos/mean_aoi, sum_power, sum_power_w, penalty, test_reward   [T] float32
+    attribute "metadata"         JSON (format, format_version, env_config, behaviour, slice, seed,
+                                 package_version, n_transitions, sha256)
+    attribute "metadata_sha256"  SHA-256 of the metadata JSON (catches a corrupted attribute)
+
+``metadata["sha256"]`` is the SHA-256 over the arrays in the canonical byte order of
+:func:`arrays_sha256`. Files are written to a temporary name in the target folder and renamed into
+place (:func:`save_dataset`), so an interrupted writer never leaves a file under the final name.
+Loading (:func:`load_dataset`) validates everything and raises :class:`~riskmarl.errors.DatasetError`
+with one line ``FILE: FIELD: expected ..., found ...`` for the first problem found.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from riskmarl.envs import EnvConfig
+from riskmarl.errors import ConfigError, DatasetError
+
+FORMAT_NAME = "riskmarl-dataset"
+FORMAT_VERSION = 1
+
+#: Top-level arrays, in canonical order, with their dtype and shape (T rows; S, I symbolic).
+MAIN_ARRAYS: dict[str, tuple[np.dtype[Any], tuple[str, ...]]] = {
+    "observations": (np.dtype(np.float32), ("T", "S")),
+    "actions": (np.dtype(np.int64), ("T", "I")),
+    "rewards": (np.dtype(np.float32), ("T",)),
+    "next_observations": (np.dtype(np.float32), ("T", "S")),
+    "terminals": (np.dtype(np.bool_), ("T",)),
+    "truncations": (np.dtype(np.bool_), ("T",)),
+}
+
+#: Arrays of the ``infos`` group, in canonical order.
+INFO_ARRAYS: dict[str, tuple[np.dtype[Any], tuple[str, ...]]] = {
+    "in_risk_region": (np.dtype(np.bool_), ("T", "I")),
+    "risk_event": (np.dtype(np.bool_), ("T", "I")),
+    "mean_aoi": (np.dtype(np.float32), ("T",)),
+    "sum_power": (np.dtype(np.float32), ("T",)),
+    "sum_power_w": (np.dtype(np.float32), ("T",)),
+    "penalty": (np.dtype(np.float32), ("T",)),
+    "test_reward": (np.dtype(np.float32), ("T",)),
+}
+
+#: Keys every dataset's metadata holds.
+REQUIRED_METADATA = (
+    "format",
+    "format_version",
+    "n_transitions",
+    "env_config",
+    "behaviour",
+    "slice",
+    "seed",
+    "package_version",
+    "sha256",
+)
+
+
+@dataclass
+class OfflineDataset:
+    """Arrays of ``T`` transitions plus their metadata (see the module docstring for the layout).
+
+    ``metadata["env_config"]`` is the full resolved :class:`EnvConfig` as a dict;
+    :attr:`env_config` rebuilds it. Construct datasets with :func:`riskmarl.data.collect_dataset`
+    or :func:`load_dataset`; :meth:`validate` checks one built by hand.
+    """
+
+    observations: np.ndarray  # [T, S] float32
+    actions: np.ndarray  # [T, I] int64
+    rewards: np.ndarray  # [T] float32
+    next_observations: np.ndarray  # [T, S] float32
+    terminals: np.ndarray  # [T] bool
+    truncations: np.ndarray  # [T] bool
+    infos: dict[str, np.ndarray]  # see INFO_ARRAYS
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @cached_property
+    def env_config(self) -> EnvConfig:
+        """The environment the data was collected in (from ``metadata["env_config"]``)."""
+        try:
+            return EnvConfig.from_dict(self.metadata["env_config"])
+        except (ConfigError, KeyError, TypeError) as exc:
+            raise DatasetError(f"<dataset>: metadata.env_config: expected a valid EnvConfig, found {exc}") from None
+
+    @property
+    def n_transitions(self) -> int:
+        """T, the number of rows."""
+        return int(self.observations.shape[0])
+
+    @property
+    def n_agents(self) -> int:
+        """I, the number of UAVs."""
+        return int(self.actions.shape[1])
+
+    def __len__(self) -> int:
+        return self.n_transitions
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every array by its path in the file (``infos/...`` for the infos), in canonical order."""
+        out = {name: getattr(self, name) for name in MAIN_ARRAYS}
+        out.update({f"infos/{name}": self.infos[name] for name in INFO_ARRAYS if name in self.infos})
+        return out
+
+    @property
+    def dones(self) -> np.ndarray:
+        """``terminals | truncations`` [T] bool: the rows that end an episode."""
+        return np.logical_or(self.terminals, self.truncations)
+
+    def episodes(self) -> list[tuple[int, int, bool]]:
+        """Episodes as ``(first_row, stop_row, complete)``, in order.
+
+        An episode is complete when it ends inside the dataset and starts inside it: the first
+        segment counts as complete only if ``metadata["slice"]["first_row_starts_episode"]``;
+        rows after the last episode end form an incomplete segment.
+        """
+        ends = np.flatnonzero(self.dones)
+        first_complete = bool(self.metadata.get("slice", {}).get("first_row_starts_episode", True))
+        out: list[tuple[int, int, bool]] = []
+        begin = 0
+        for end in ends.tolist():
+            out.append((begin, end + 1, begin > 0 or first_complete))
+            begin = end + 1
+        if begin < self.n_transitions:
+            out.append((begin, self.n_transitions, False))
+        return out
+
+    def validate(self, source: str | os.PathLike[str] = "<dataset>", expected_env: EnvConfig | None = None) -> None:
+        """Check metadata, dtypes, shapes, values and checksum; raise :class:`DatasetError` if wrong."""
+        validate_dataset(self, str(source), expected_env)
+
+
+# ---------------------------------------------------------------------------------------- checksum
+def arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 (hex) over the arrays in the canonical byte order.
+
+    For each array in canonical order (:data:`MAIN_ARRAYS`, then ``infos/<name>`` in the order of
+    :data:`INFO_ARRAYS`), the hash is fed the UTF-8 bytes of
+    ``"<path>\\n<dtype>\\n<shape>\\n"`` (dtype as numpy's little-endian ``dtype.str``, e.g.
+    ``<f4``, ``<i8``, ``|b1``; shape as comma-separated integers), then the array's elements in
+    C (row-major) order, little-endian, one byte per bool.
+    """
+    digest = hashlib.sha256()
+    order = [*MAIN_ARRAYS, *(f"infos/{name}" for name in INFO_ARRAYS)]
+    for path in order:
+        if path not in arrays:
+            continue
+        arr = np.asarray(arrays[path])
+        little = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<"))
+        header = f"{path}\n{little.dtype.str}\n{','.join(map(str, little.shape))}\n"
+        digest.update(header.encode())
+        digest.update(little.tobytes())
+    return digest.hexdigest()
+
+
+def _metadata_json(metadata: dict[str, Any]) -> str:
+    return json.dumps(metadata, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+# ---------------------------------------------------------------------------------------- validation
+def _fail(source: str, field_name: str, expected: object, found: object) -> DatasetError:
+    text = f"{source}: {field_name}: expected {expected}, found {found}"
+    return DatasetError(" ".join(text.split()))
+
+
+def validate_dataset(ds: OfflineDataset, source: str = "<dataset>", expected_env: EnvConfig | None = None) -> None:
+    """All checks of :func:`load_dataset`, on a dataset in memory (see :meth:`OfflineDataset.validate`)."""
+    meta = ds.metadata
+    if not isinstance(meta, dict):
+        raise _fail(source, "metadata", "a JSON object", type(meta).__name__)
+    for key in REQUIRED_METADATA:
+        if key not in meta:
+            raise _fail(source, f"metadata.{key}", "present", "missing")
+    if meta["format"] != FORMAT_NAME:
+        raise _fail(source, "metadata.format", repr(FORMAT_NAME), repr(meta["format"]))
+    if meta["format_version"] != FORMAT_VERSION:
+        raise _fail(source, "metadata.format_version", FORMAT_VERSION, repr(meta["format_version"]))
+    if not isinstance(meta["behaviour"], dict) or "name" not in meta["behaviour"]:
+        raise _fail(source, "metadata.behaviour", "an object with a 'name'", repr(meta["behaviour"])[:80])
+    if not isinstance(meta["slice"], dict):
+        raise _fail(source, "metadata.slice", "an object", repr(meta["slice"])[:80])
+    try:
+        env = EnvConfig.from_dict(meta["env_config"])
+    except (ConfigError, TypeError, AttributeError) as exc:
+        raise _fail(source, "metadata.env_config", "a valid EnvConfig", exc) from None
+
+    # -- arrays: present, dtypes and shapes that agree with each other and with the env ------------
+    n_rows = meta["n_transitions"]
+    if isinstance(n_rows, bool) or not isinstance(n_rows, int) or n_rows < 1:
+        raise _fail(source, "metadata.n_transitions", "an integer >= 1", repr(n_rows))
+    dims = {"T": n_rows, "S": env.state_dim, "I": env.n_uavs}
+    if not isinstance(ds.infos, dict):
+        raise _fail(source, "infos", "a group of arrays", type(ds.infos).__name__)
+    specs = {**MAIN_ARRAYS, **{f"infos/{k}": v for k, v in INFO_ARRAYS.items()}}
+    arrays = ds.arrays()
+    for path, (dtype, symbols) in specs.items():
+        if path not in arrays:
+            raise _fail(source, path, "an array", "missing")
+        arr = arrays[path]
+        if not isinstance(arr, np.ndarray):
+            raise _fail(source, path, "a numpy array", type(arr).__name__)
+        if arr.dtype != dtype:
+            raise _fail(source, f"{path}.dtype", dtype.name, arr.dtype.name)
+        shape = tuple(dims[s] for s in symbols)
+        if arr.shape != shape:
+            named = "[" + ", ".join(f"{s}={dims[s]}" for s in symbols) + "]"
+            why = " (state_dim = 2 I + M)" if "S" in symbols else ""
+            raise _fail(source, f"{path}.shape", f"{named} = {list(shape)}{why}", list(arr.shape))
+
+    # -- checksums --------------------------------------------------------------------------------
+    found = arrays_sha256(arrays)
+    if meta["sha256"] != found:
+        raise _fail(source, "metadata.sha256 (checksum of the arrays)", meta["sha256"], found)
+
+    # -- values -----------------------------------------------------------------------------------
+    for path, arr in arrays.items():
+        if arr.dtype.kind == "f" and not np.isfinite(arr).all():
+            bad = np.argwhere(~np.isfinite(arr))[0]
+            raise _fail(source, f"{path}[{', '.join(map(str, bad))}]", "a finite number", arr[tuple(bad)])
+    n_actions = env.n_actions
+    if ds.actions.min() < 0 or ds.actions.max() >= n_actions:
+        row, agent = np.argwhere((ds.actions < 0) | (ds.actions >= n_actions))[0]
+        raise _fail(
+            source,
+            f"actions[{row}, {agent}]",
+            f"an action in [0, {n_actions}) = [0, 5 (M + 1)), M = {env.n_devices}",
+            ds.actions[row, agent],
+        )
+    two_i = 2 * env.n_uavs
+    for path in ("observations", "next_observations"):
+        obs = arrays[path]
+        for part, lo, hi, cols in (
+            ("position", 0, env.grid_size - 1, slice(0, two_i)),
+            ("AoI", 1, env.aoi_max, slice(two_i, env.state_dim)),
+        ):
+            block = obs[:, cols]
+            bad_mask = (block < lo) | (block > hi) | (block != np.round(block))
+            if bad_mask.any():
+                row, col = np.argwhere(bad_mask)[0]
+                raise _fail(
+                    source,
+                    f"{path}[{row}, {col + cols.start}]",
+                    f"an integer {part} in [{lo}, {hi}]",
+                    block[row, col],
+                )
+
+    if expected_env is not None:
+        check_env(source, env, expected_env)
+
+
+def check_env(source: str, found: EnvConfig, expected: EnvConfig) -> None:
+    """Raise :class:`DatasetError` naming the first field where the dataset's env differs."""
+    structural = (("n_uavs", "n_uavs"), ("n_devices", "n_devices"), ("state_dim", "state_dim"))
+    for name, attr in structural:
+        if getattr(found, attr) != getattr(expected, attr):
+            raise _fail(source, f"env_config.{name}", getattr(expected, attr), getattr(found, attr))
+    want, got = expected.to_dict(), found.to_dict()
+    for key in want:
+        if want[key] != got.get(key):
+            raise _fail(source, f"env_config.{key}", json.dumps(want[key])[:120], json.dumps(got.get(key))[:120])
+
+
+# ---------------------------------------------------------------------------------------- file I/O
+def save_dataset(dataset: OfflineDataset, path: str | os.PathLike[str]) -> Path:
+    """Write ``dataset`` to an HDF5 file atomically and return its path.
+
+    The checksum ``metadata["sha256"]`` is (re)computed and the dataset validated first (a
+    :class:`DatasetError` names the problem). The file is written to a temporary name in the target
+    folder and renamed over ``path`` with :func:`os.replace` once complete and flushed to disk.
+    """
+    path = Path(path)
+    dataset.metadata["sha256"] = arrays_sha256(dataset.arrays())
+    dataset.metadata.setdefault("n_transitions", dataset.n_transitions)
+    validate_dataset(dataset, str(path))
+    text = _metadata_json(dataset.metadata)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        # libver v108: v2 object headers, whose metadata HDF5 protects with checksums.
+        with h5py.File(tmp, "w", libver=("v108", "latest")) as f:
+            f.attrs["format"] = np.bytes_(FORMAT_NAME)
+            f.attrs["metadata"] = np.bytes_(text.encode())
+            f.attrs["metadata_sha256"] = np.bytes_(hashlib.sha256(text.encode()).hexdigest().encode())
+            # No timestamps anywhere, so that the same data gives the same file bytes.
+            gcpl = h5py.h5p.create(h5py.h5p.GROUP_CREATE)
+            gcpl.set_obj_track_times(False)
+            h5py.h5g.create(f.id, b"infos", gcpl=gcpl)
+            for name, arr in dataset.arrays().items():
+                f.create_dataset(name, data=np.ascontiguousarray(arr), track_times=False)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the file the usual mode
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | None = None) -> OfflineDataset:
+    """Read and validate a dataset file.
+
+    Checks: the format name and version, the required arrays and metadata, dtypes and shapes that
+    agree with each other and with the stored env config (``state_dim = 2 I + M``, actions in
+    ``[0, 5 (M + 1))``), no NaN or inf, positions and AoI in range, both checksums, and, with
+    ``expected_env``, that the dataset was collected in that environment (every field equal).
+    Any failure, including unreadable or truncated files, raises :class:`DatasetError` with one line
+    ``FILE: FIELD: expected ..., found ...``.
+    """
+    source = str(path)
+    path = Path(path)
+    if not path.is_file():
+        raise _fail(source, "file", "an existing dataset file", "no such file")
+    try:
+        with h5py.File(path, "r") as f:
+            metadata = _read_metadata(f, source)
+            arrays: dict[str, np.ndarray] = {}
+            for name in [*MAIN_ARRAYS, *(f"infos/{k}" for k in INFO_ARRAYS)]:
+                if name not in f:
+                    raise _fail(source, name, "an array", "missing")
+                node = f[name]
+                if not isinstance(node, h5py.Dataset):
+                    raise _fail(source, name, "an array", type(node).__name__)
+                arrays[name] = np.asarray(node[()])
+    except DatasetError:
+        raise
+    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
+        raise _fail(source, "file", "a readable riskmarl HDF5 dataset", f"{type(exc).__name__}: {exc}") from None
+    ds = OfflineDataset(
+        observations=arrays["observations"],
+        actions=arrays["actions"],
+        rewards=arrays["rewards"],
+        next_observations=arrays["next_observations"],
+        terminals=arrays["terminals"],
+        truncations=arrays["truncations"],
+        infos={k: arrays[f"infos/{k}"] for k in INFO_ARRAYS},
+        metadata=metadata,
+    )
+    validate_dataset(ds, source, expected_env)
+    return ds
+
+
+def _read_metadata(f: h5py.File, source: str) -> dict[str, Any]:
+    fmt = f.attrs.get("format")
+    fmt_text = fmt.decode(errors="replace") if isinstance(fmt, bytes) else fmt
+    if fmt_text != FORMAT_NAME:
+        raise _fail(source, "format", repr(FORMAT_NAME), repr(fmt_text))
+    raw = f.attrs.get("metadata")
+    if raw is None:
+        raise _fail(source, "metadata", "a JSON attribute", "missing")
+    data = raw if isinstance(raw, bytes) else str(raw).encode()
+    stored = f.attrs.get("metadata_sha256")
+    found_sha = hashlib.sha256(data).hexdigest()
+    stored_text = stored.decode(errors="replace") if isinstance(stored, bytes) else stored
+    if stored_text != found_sha:
+        raise _fail(source, "metadata_sha256 (checksum of the metadata)", stored_text, found_sha)
+    try:
+        metadata = json.loads(data.decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise _fail(source, "metadata", "valid JSON", exc) from None
+    if not isinstance(metadata, dict):
+        raise _fail(source, "metadata", "a JSON object", type(metadata).__name__)
+    return metadata
+
+
+__all__ = [
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "INFO_ARRAYS",
+    "MAIN_ARRAYS",
+    "REQUIRED_METADATA",
+    "OfflineDataset",
+    "arrays_sha256",
+    "check_env",
+    "load_dataset",
+    "save_dataset",
+    "validate_dataset",
+]
