@@ -1,0 +1,214 @@
+"""The configuration of the offline learner, and the paper's ten algorithms as presets of it.
+
+Every algorithm of the paper is one :class:`LearnerConfig`: the number of quantiles N (1 = an
+expected-value Q-function), the risk level xi, the conservative weight alpha and the mixing
+(independent learning or the sum of the per-agent values). Nothing in the learner branches on a
+preset's name; a preset is only a starting point whose fields stay overridable.
+
+The defaults are the published hyperparameters (``shared/REFERENCE_FACTS.md``, "Offline
+training"): Q-learning variants lr 1e-4, soft target tau 1e-3, gradient norm clip 1, alpha 1 for
+the conservative ones; quantile variants N = 8, lr 1e-5, soft target tau 1e-2, Huber threshold 1;
+the CVaR variants xi = 0.15. ``docs/algorithms.md`` gives each algorithm's equation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from riskmarl.envs.config import replace_config
+from riskmarl.errors import ConfigError
+from riskmarl.losses import MIXINGS, Mixing
+from riskmarl.risk import check_risk_level
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """Hyperparameters of the offline learner. Frozen and validated on construction."""
+
+    n_quantiles: int = 1
+    """N, values per action and agent: 1 = an expected-value Q-function (MSE loss), N > 1 = quantiles
+    (quantile Huber loss)."""
+
+    risk_level: float = 1.0
+    """xi in (0, 1]: the quantiles sit at tau_j = xi (2j - 1) / (2N) and the greedy action maximises
+    their mean, the CVaR_xi estimate (eq. (19)). 1 = risk neutral. Only with n_quantiles > 1."""
+
+    cql_alpha: float = 0.0
+    """alpha >= 0, the weight of the conservative (CQL) penalty (eqs. (14), (17), (23), (25));
+    0 = no penalty."""
+
+    mixing: Mixing = "independent"
+    """independent: each agent's own TD error with the team reward (Sec. IV); vdn: the TD error of
+    the sum of the agents' values or quantiles (value decomposition, eqs. (20), (24))."""
+
+    lr: float = 1e-4
+    """Adam learning rate (> 0)."""
+
+    gamma: float = 0.99
+    """Discount factor gamma in [0, 1)."""
+
+    batch_size: int = 128
+    """Transitions per gradient step; an epoch is one pass over the shuffled dataset."""
+
+    target_tau: float = 1e-3
+    """Soft target update: target <- (1 - tau) target + tau online after every gradient step; in (0, 1]."""
+
+    grad_clip: float = 1.0
+    """Maximal gradient norm of each agent's network (clipped per agent); 0 = no clipping."""
+
+    huber_kappa: float = 1.0
+    """kappa > 0, the threshold of the quantile Huber loss (eq. (12) uses 1)."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of each agent's MLP (ReLU), as published: two layers of 256."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.hidden, list):
+            object.__setattr__(self, "hidden", tuple(self.hidden))
+        self._validate()
+
+    def _validate(self) -> None:
+        _check_int("n_quantiles", self.n_quantiles, 1)
+        check_risk_level(self.risk_level)
+        if self.n_quantiles == 1 and float(self.risk_level) != 1.0:
+            raise ConfigError(
+                f"risk_level: {self.risk_level} needs quantiles, but n_quantiles is 1; "
+                "allowed: risk_level 1 with n_quantiles 1, or n_quantiles > 1"
+            )
+        _check_float("cql_alpha", self.cql_alpha, low=0.0, low_open=False)
+        if self.mixing not in MIXINGS:
+            raise ConfigError(f"mixing: {self.mixing!r} is not allowed; allowed: {', '.join(MIXINGS)}")
+        _check_float("lr", self.lr, low=0.0, low_open=True)
+        _check_float("gamma", self.gamma, low=0.0, low_open=False, high=1.0, high_open=True)
+        _check_int("batch_size", self.batch_size, 1)
+        _check_float("target_tau", self.target_tau, low=0.0, low_open=True, high=1.0, high_open=False)
+        _check_float("grad_clip", self.grad_clip, low=0.0, low_open=False)
+        _check_float("huber_kappa", self.huber_kappa, low=0.0, low_open=True)
+        if not isinstance(self.hidden, tuple) or not self.hidden or any(
+            isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden
+        ):
+            raise ConfigError(
+                f"hidden: {self.hidden!r} is not allowed; allowed: a non-empty list of positive integers"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["hidden"] = list(self.hidden)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> LearnerConfig:
+        return replace_config(cls(), **data)  # type: ignore[no-any-return]
+
+    def replace(self, **overrides: Any) -> LearnerConfig:
+        return replace_config(self, **overrides)  # type: ignore[no-any-return]
+
+
+def _check_int(name: str, value: Any, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{name}: {value!r} is not an integer; allowed: an integer >= {minimum}")
+    if value < minimum:
+        raise ConfigError(f"{name}: {value} is too small; allowed: an integer >= {minimum}")
+
+
+def _check_float(
+    name: str,
+    value: Any,
+    low: float,
+    low_open: bool,
+    high: float | None = None,
+    high_open: bool = False,
+) -> None:
+    lo = ("(" if low_open else "[") + f"{low:g}"
+    hi = (f"{high:g}" + (")" if high_open else "]")) if high is not None else "inf)"
+    allowed = f"a number in {lo}, {hi}"
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"{name}: {value!r} is not a finite number; allowed: {allowed}")
+    bad = value <= low if low_open else value < low
+    if high is not None:
+        bad = bad or (value >= high if high_open else value > high)
+    if bad:
+        raise ConfigError(f"{name}: {value} is out of range; allowed: {allowed}")
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One of the paper's algorithms: its name, where the paper defines it, and its config."""
+
+    name: str
+    paper_name: str
+    equations: str
+    summary: str
+    config: LearnerConfig
+
+
+_Q = {"n_quantiles": 1, "lr": 1e-4, "target_tau": 1e-3, "grad_clip": 1.0}
+_QR = {"n_quantiles": 8, "lr": 1e-5, "target_tau": 1e-2, "grad_clip": 0.0, "huber_kappa": 1.0}
+_CVAR = 0.15
+
+
+def _algo(name: str, paper: str, eqs: str, summary: str, **fields: Any) -> Algorithm:
+    return Algorithm(name, paper, eqs, summary, LearnerConfig(**fields))
+
+
+#: The paper's ten algorithms by CLI name, in the order of its Secs. IV-V.
+ALGORITHMS: dict[str, Algorithm] = {
+    a.name: a
+    for a in (
+        _algo("ma-diqn", "MA-DIQN", "(13)", "independent offline DQN per agent", **_Q),
+        _algo("ma-dcqn", "MA-DCQN", "(20)-(21)", "offline DQN on the sum of the agents' Q (VDN)", mixing="vdn", **_Q),
+        _algo("ma-ciql", "MA-CIQL", "(15)", "independent conservative Q-learning", cql_alpha=1.0, **_Q),
+        _algo(
+            "ma-ccql", "MA-CCQL", "(23)", "conservative Q-learning on the sum of the agents' Q",
+            cql_alpha=1.0, mixing="vdn", **_Q,
+        ),
+        _algo("ma-qr-diqn", "MA-QR-DIQN", "(17)-(18), alpha = 0", "independent QR-DQN per agent", **_QR),
+        _algo(
+            "ma-qr-dcqn", "MA-QR-DCQN", "(25)-(26), alpha = 0", "QR-DQN on the summed quantiles",
+            mixing="vdn", **_QR,
+        ),
+        _algo(
+            "ma-ciqr", "MA-CIQR", "(17)-(18), xi = 1", "independent conservative quantile regression",
+            cql_alpha=1.0, **_QR,
+        ),
+        _algo(
+            "ma-ccqr", "MA-CCQR", "(25)-(26), xi = 1", "conservative quantile regression on the summed quantiles",
+            cql_alpha=1.0, mixing="vdn", **_QR,
+        ),
+        _algo(
+            "ma-ciqr-cvar", "MA-CIQR-CVaR", "(17)-(19), xi = 0.15",
+            "independent conservative quantile regression, greedy on CVaR_0.15",
+            cql_alpha=1.0, risk_level=_CVAR, **_QR,
+        ),
+        _algo(
+            "ma-ccqr-cvar", "MA-CCQR-CVaR", "(25)-(26), (19), xi = 0.15",
+            "conservative quantile regression on the summed quantiles, greedy on CVaR_0.15",
+            cql_alpha=1.0, risk_level=_CVAR, mixing="vdn", **_QR,
+        ),
+    )
+}
+
+
+def get_algorithm(name: str) -> Algorithm:
+    """The algorithm called ``name``; an unknown name raises :class:`ConfigError` with the closest one."""
+    if name not in ALGORITHMS:
+        key = name.strip().lower().replace("_", "-")
+        if key in ALGORITHMS:
+            return ALGORITHMS[key]
+        close = difflib.get_close_matches(key, list(ALGORITHMS), n=1, cutoff=0.4)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ConfigError(f"algo: unknown algorithm {name!r}{hint}; known: {', '.join(ALGORITHMS)}")
+    return ALGORITHMS[name]
+
+
+def learner_config(name: str, **overrides: Any) -> LearnerConfig:
+    """The preset ``name`` with some fields replaced (validated; unknown fields are named)."""
+    base = get_algorithm(name).config
+    return base.replace(**overrides) if overrides else base
+
+
+__all__ = ["ALGORITHMS", "Algorithm", "LearnerConfig", "get_algorithm", "learner_config"]

@@ -1,0 +1,71 @@
+"""``riskmarl algos``: the paper's ten algorithms with their full learner configs."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+from riskmarl.algos import ALGORITHMS, LearnerConfig
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "algos",
+        help="list the paper's ten offline algorithms with their full configs",
+        description=(
+            "List the ten algorithm presets of the offline learner (the paper's Secs. IV-V) with every "
+            "field of their LearnerConfig. Any field can be overridden in `riskmarl train` with the "
+            "flag of the same name (e.g. --cql-alpha 0.5)."
+        ),
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object: name -> paper name, equations, config")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.json:
+        out = {
+            name: {
+                "paper_name": a.paper_name,
+                "equations": a.equations,
+                "summary": a.summary,
+                "config": a.config.to_dict(),
+            }
+            for name, a in ALGORITHMS.items()
+        }
+        print(json.dumps(out, indent=2))
+        return 0
+    fields = [f.name for f in dataclasses.fields(LearnerConfig)]
+    short = {
+        "n_quantiles": "N",
+        "risk_level": "xi",
+        "cql_alpha": "alpha",
+        "mixing": "mixing",
+        "lr": "lr",
+        "gamma": "gamma",
+        "batch_size": "batch",
+        "target_tau": "tau",
+        "grad_clip": "clip",
+        "huber_kappa": "kappa",
+        "hidden": "hidden",
+    }
+    head = ["name", "paper", "eqs.", *(short.get(f, f) for f in fields)]
+    rows = []
+    for name, a in ALGORITHMS.items():
+        cfg = a.config.to_dict()
+        cells = [name, a.paper_name, a.equations]
+        for f in fields:
+            v = cfg[f]
+            cells.append("x".join(map(str, v)) if isinstance(v, list) else f"{v:g}" if isinstance(v, float) else str(v))
+        rows.append(cells)
+    widths = [max(len(r[c]) for r in [head, *rows]) for c in range(len(head))]
+    line = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True))  # noqa: E731
+    print(line(head))
+    print("  ".join("-" * w for w in widths))
+    for r in rows:
+        print(line(r))
+    print()
+    print("N: quantiles (1 = expected-value Q), xi: risk level, alpha: conservative weight, tau: soft target")
+    print("update, clip: per-agent gradient norm (0 = off). See docs/algorithms.md.")
+    return 0

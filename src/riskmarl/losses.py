@@ -1,0 +1,205 @@
+"""The losses of the paper's offline learners as small pure functions.
+
+Shapes: ``B`` batch, ``I`` agents, ``A`` actions per agent, ``N`` quantiles (``N = 1``: an
+expected-value Q-function), ``K`` the "mixed" agent dimension: ``K = I`` for independent learning
+(every agent has its own TD error with the team reward) and ``K = 1`` for value decomposition
+(VDN, the per-agent contributions are summed into one joint value).
+
+The whole objective, :func:`offline_loss`, is
+
+    loss = 1/2 * TD + alpha * CQL
+
+with ``TD`` the squared Bellman error (eq. (13); ``N = 1``) or the quantile Huber loss averaged
+over the ``N x N`` pairs (eqs. (12), (17), (25); ``N > 1``), summed over the ``K`` mixed values and
+averaged over the batch, and ``CQL`` the conservative penalty of eq. (14) computed per agent and per
+quantile, averaged over the quantiles, summed over the agents and averaged over the batch
+(eqs. (15), (17), (23), (25)). Independent learning sums the I per-agent losses into one scalar:
+agent i's parameters appear only in agent i's term, so the gradients stay per agent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+
+from riskmarl.policy import greedy_actions
+
+#: How per-agent values form the value the TD error is computed on.
+#: ``independent``: each agent's own value (eqs. (15), (17)); ``vdn``: their sum (eqs. (20), (24)).
+Mixing = Literal["independent", "vdn"]
+MIXINGS: tuple[Mixing, ...] = ("independent", "vdn")
+
+
+def huber(u: torch.Tensor, kappa: float = 1.0) -> torch.Tensor:
+    """The Huber function ``L_kappa(u) = u^2 / 2`` if ``|u| <= kappa``, else ``kappa (|u| - kappa / 2)``."""
+    abs_u = u.abs()
+    return torch.where(abs_u <= kappa, 0.5 * u * u, kappa * (abs_u - 0.5 * kappa))
+
+
+def quantile_huber_loss(
+    pred: torch.Tensor, target: torch.Tensor, taus: torch.Tensor, kappa: float = 1.0
+) -> torch.Tensor:
+    """Quantile Huber loss averaged over all pairs: ``[..., N], [..., N'] -> [...]`` (eqs. (11), (12), (17)).
+
+    ``1 / (N N') sum_j sum_j' zeta_{tau_j}(Delta_jj')`` with ``Delta_jj' = target_j' - pred_j`` (the TD
+    error of eq. (11) / (18) / (26) once ``target`` holds ``r + gamma theta_hat_j'``) and
+
+        zeta_tau(u) = |tau - 1{u < 0}| * L_kappa(u) / kappa        (QR-DQN's rho^kappa_tau)
+
+    The weight is indexed by the PREDICTED quantile's fraction ``tau_j`` (``taus[j]``), as in eq. (12)
+    and QR-DQN; the published code used the target's ``tau_j'``, which makes every predicted quantile
+    receive the same loss. With ``kappa = 1`` this is eq. (12) with ``+u^2 / 2`` (the paper prints
+    ``-u^2 / 2``, a sign typo: the loss must be non-negative). ``target`` is treated as a constant.
+    """
+    n, n_target = pred.shape[-1], target.shape[-1]
+    assert taus.shape == (n,), f"taus: expected shape ({n},), found {tuple(taus.shape)}"
+    assert pred.shape[:-1] == target.shape[:-1], f"pred {tuple(pred.shape)} vs target {tuple(target.shape)}"
+    u = target.detach().unsqueeze(-2) - pred.unsqueeze(-1)  # [..., N, N'] u_jj' = target_j' - pred_j
+    weight = (taus.unsqueeze(-1) - (u.detach() < 0).to(pred.dtype)).abs()  # [..., N, N'] |tau_j - 1{u<0}|
+    per_pair = weight * huber(u, kappa) / kappa  # [..., N, N']
+    return per_pair.sum(dim=(-2, -1)) / (n * n_target)  # [...]
+
+
+def squared_td_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Squared TD error ``(target - pred)^2``, ``[..., 1], [..., 1] -> [...]`` (eqs. (13), (21)).
+
+    ``target`` (``r + gamma max_a' Q_hat(s', a')``) is treated as a constant.
+    """
+    assert pred.shape == target.shape and pred.shape[-1] == 1, f"pred {tuple(pred.shape)}, target {tuple(target.shape)}"
+    return (target.detach() - pred).pow(2).squeeze(-1)
+
+
+def action_values(values: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """The values of the given actions: ``[B, I, A, N], [B, I] -> [B, I, N]``."""
+    b, i, _, n = values.shape
+    assert actions.shape == (b, i), f"actions: expected shape {(b, i)}, found {tuple(actions.shape)}"
+    index = actions.reshape(b, i, 1, 1).expand(b, i, 1, n)
+    return values.gather(2, index).squeeze(2)  # [B, I, N]
+
+
+def greedy_next_values(target_next_values: torch.Tensor) -> torch.Tensor:
+    """The target network's values at its own greedy next action: ``[B, I, A, N] -> [B, I, N]``.
+
+    ``a'^i = argmax_a (1/N) sum_j' theta_hat^i_j'(s', a)`` (eqs. (18), (26)); with ``N = 1`` this is
+    ``max_a Q_hat^i(s', a)`` (eqs. (13), (21)).
+    """
+    next_actions = greedy_actions(target_next_values)  # [B, I]
+    return action_values(target_next_values, next_actions)  # [B, I, N]
+
+
+def mix(values: torch.Tensor, mixing: Mixing) -> torch.Tensor:
+    """Per-agent values to the values the TD error is computed on: ``[B, I, N] -> [B, K, N]``.
+
+    ``independent``: unchanged (``K = I``). ``vdn``: the sum over agents, ``K = 1``: the value
+    decomposition ``Q = sum_i Q~^i`` of eq. (20), applied per quantile as in eq. (24).
+    """
+    if mixing == "independent":
+        return values
+    if mixing == "vdn":
+        return values.sum(dim=1, keepdim=True)
+    raise ValueError(f"mixing: {mixing!r}; allowed: {', '.join(MIXINGS)}")
+
+
+def td_target(
+    rewards: torch.Tensor, next_values: torch.Tensor, dones: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """``r + gamma (1 - done) theta_hat``: ``[B], [B, K, N], [B] -> [B, K, N]`` (eqs. (18), (21), (26)).
+
+    The team reward is added ONCE to each mixed value: once per agent in independent learning
+    (each agent's own TD error, eq. (18)), and once to the summed value with VDN
+    (``r + gamma sum_i theta_hat^i``, eqs. (21), (26); the published code added ``I r`` or ``r / 2``).
+    A terminal transition does not bootstrap.
+    """
+    b = rewards.shape[0]
+    assert next_values.shape[0] == b and rewards.shape == (b,) and dones.shape == (b,)
+    not_done = (1.0 - dones.to(next_values.dtype)).view(b, 1, 1)
+    return rewards.view(b, 1, 1).to(next_values.dtype) + gamma * not_done * next_values
+
+
+def conservative_penalty(values: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """CQL penalty per agent: ``[B, I, A, N], [B, I] -> [B, I]`` (eqs. (14), (15), (17), (23), (25)).
+
+    ``(1/N) sum_j [log sum_a exp theta^i_j(s, a) - theta^i_j(s, a^i)]`` with ``a^i`` the dataset's
+    action of agent i: the log-sum-exp over the agent's own actions, per quantile, minus the value
+    of the data action, averaged over the quantiles (with ``N = 1``: eq. (14) on ``Q^i``).
+    """
+    lse = torch.logsumexp(values, dim=2)  # [B, I, N]
+    return (lse - action_values(values, actions)).mean(dim=-1)  # [B, I]
+
+
+@dataclass(frozen=True)
+class LossTerms:
+    """The scalar terms of one mini-batch's loss (tensors; ``total`` carries the gradient)."""
+
+    total: torch.Tensor
+    """``1/2 * td + cql_alpha * cql``."""
+
+    td: torch.Tensor
+    """The TD term (squared or quantile Huber), summed over mixed values, averaged over the batch."""
+
+    cql: torch.Tensor
+    """The conservative penalty, summed over agents, averaged over the batch (before ``alpha``)."""
+
+
+def offline_loss(
+    values: torch.Tensor,
+    target_next_values: torch.Tensor,
+    actions: torch.Tensor,
+    rewards: torch.Tensor,
+    dones: torch.Tensor,
+    *,
+    taus: torch.Tensor,
+    gamma: float,
+    mixing: Mixing,
+    cql_alpha: float,
+    huber_kappa: float = 1.0,
+) -> LossTerms:
+    """The loss of all ten algorithms (eqs. (13)-(15), (17)-(18), (21), (23), (25)-(26)).
+
+    ``values [B, I, A, N]``: the online network at ``s``; ``target_next_values [B, I, A, N]``: the
+    target network at ``s'`` (no gradient); ``actions [B, I]`` the data's joint action;
+    ``rewards [B]`` the team reward; ``dones [B]`` terminals; ``taus [N]`` the quantile midpoints.
+
+    * ``N = 1``, independent, alpha = 0: MA-DIQN, ``sum_i 1/2 E (r + gamma max Q_hat^i - Q^i)^2``.
+    * ``N = 1``, independent, alpha > 0: MA-CIQL, eq. (15) summed over agents.
+    * ``N = 1``, vdn: MA-DCQN / MA-CCQL, eqs. (21), (23).
+    * ``N > 1``, independent: MA-QR-DIQN / MA-CIQR(-CVaR), eqs. (17)-(18) summed over agents.
+    * ``N > 1``, vdn: MA-QR-DCQN / MA-CCQR(-CVaR), eqs. (25)-(26).
+    """
+    b, i, a, n = values.shape
+    assert target_next_values.shape == (b, i, a, n), (
+        f"target_next_values: expected {(b, i, a, n)}, found {tuple(target_next_values.shape)}"
+    )
+    assert taus.shape == (n,), f"taus: expected ({n},), found {tuple(taus.shape)}"
+    with torch.no_grad():
+        next_mixed = mix(greedy_next_values(target_next_values), mixing)  # [B, K, N]
+        target = td_target(rewards, next_mixed, dones, gamma)  # [B, K, N]
+    pred = mix(action_values(values, actions), mixing)  # [B, K, N]
+    # [B, K]: eq. (13) / (21) for an expected-value Q, eq. (12) averaged over pairs for quantiles
+    td_per = squared_td_loss(pred, target) if n == 1 else quantile_huber_loss(pred, target, taus, huber_kappa)
+    td = td_per.sum(dim=1).mean()
+    if cql_alpha > 0:
+        cql = conservative_penalty(values, actions).sum(dim=1).mean()
+    else:  # still reported; no gradient needed
+        with torch.no_grad():
+            cql = conservative_penalty(values, actions).sum(dim=1).mean()
+    total = 0.5 * td + cql_alpha * cql if cql_alpha > 0 else 0.5 * td
+    return LossTerms(total=total, td=td.detach(), cql=cql.detach())
+
+
+__all__ = [
+    "MIXINGS",
+    "LossTerms",
+    "Mixing",
+    "action_values",
+    "conservative_penalty",
+    "greedy_next_values",
+    "huber",
+    "mix",
+    "offline_loss",
+    "quantile_huber_loss",
+    "squared_td_loss",
+    "td_target",
+]
