@@ -29,7 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         ),
     )
     p.add_argument("path", metavar="PATH", help="run folder, policy file or checkpoint")
-    p.add_argument("--episodes", type=int, default=100, help="test episodes (default 100, as in the paper)")
+    p.add_argument(
+        "--episodes", type=int, default=1000, help="test episodes (default 1000; the per-epoch evaluation uses 100)"
+    )
     p.add_argument("--seed", type=int, default=TEST_SEED, help=f"seed of test episode 0 (default {TEST_SEED})")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument(
