@@ -55,7 +55,7 @@ from riskmarl.errors import CheckpointError, ConfigError, DatasetError
 from riskmarl.evaluate import METRIC_KEYS, TEST_SEED, GreedyActor, evaluate_policy
 from riskmarl.losses import LossTerms, offline_loss
 from riskmarl.nets import AgentMLP, NetSpec
-from riskmarl.policy import QPolicy, atomic_torch_save, save_policy
+from riskmarl.policy import QPolicy, atomic_torch_save, load_tagged, save_policy
 from riskmarl.risk import quantile_midpoints
 
 CHECKPOINT_FORMAT = "riskmarl-checkpoint"
@@ -423,18 +423,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
 
     A missing, truncated or foreign file raises :class:`CheckpointError`.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # unpickling errors, truncated files, foreign pickles
-        raise CheckpointError(f"{path}: not a riskmarl checkpoint ({type(exc).__name__}: {str(exc)[:120]})") from None
-    if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
-        found = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
-        raise CheckpointError(f"{path}: format: expected {CHECKPOINT_FORMAT!r}, found {found!r}")
-    if blob.get("version") != CHECKPOINT_VERSION:
-        raise CheckpointError(f"{path}: version: expected {CHECKPOINT_VERSION}, found {blob.get('version')!r}")
+    blob = load_tagged(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, "checkpoint")
     missing = [k for k in ("epoch", "config", "learner", "rng", "history", "env_config", "net") if k not in blob]
     if missing:
         raise CheckpointError(f"{path}: inconsistent checkpoint (missing {', '.join(missing)})")

@@ -88,20 +88,31 @@ def save_policy(
     )
 
 
-def load_policy(path: str | os.PathLike[str]) -> QPolicy:
-    """Load a policy file (``weights_only=True``, no fallback); a foreign file raises CheckpointError."""
+def load_tagged(path: str | os.PathLike[str], fmt: str, version: int, what: str) -> dict[str, Any]:
+    """``torch.load(weights_only=True)`` of a dict tagged ``{"format": fmt, "version": version}``.
+
+    There is no fallback to full unpickling: a missing, truncated or foreign file (or one of
+    another format or version) raises :class:`CheckpointError` naming the file and ``what`` it
+    should have been.
+    """
     path = Path(path)
     if not path.is_file():
-        raise CheckpointError(f"{path}: no such policy file")
+        raise CheckpointError(f"{path}: no such {what}")
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # unpickling errors, truncated files, foreign pickles
-        raise CheckpointError(f"{path}: not a riskmarl policy file ({type(exc).__name__}: {str(exc)[:120]})") from None
-    if not isinstance(blob, dict) or blob.get("format") != POLICY_FORMAT:
+        raise CheckpointError(f"{path}: not a riskmarl {what} ({type(exc).__name__}: {str(exc)[:120]})") from None
+    if not isinstance(blob, dict) or blob.get("format") != fmt:
         found = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
-        raise CheckpointError(f"{path}: format: expected {POLICY_FORMAT!r}, found {found!r}")
-    if blob.get("version") != POLICY_VERSION:
-        raise CheckpointError(f"{path}: version: expected {POLICY_VERSION}, found {blob.get('version')!r}")
+        raise CheckpointError(f"{path}: format: expected {fmt!r}, found {found!r}")
+    if blob.get("version") != version:
+        raise CheckpointError(f"{path}: version: expected {version}, found {blob.get('version')!r}")
+    return blob
+
+
+def load_policy(path: str | os.PathLike[str]) -> QPolicy:
+    """Load a policy file (``weights_only=True``, no fallback); a foreign file raises CheckpointError."""
+    blob = load_tagged(path, POLICY_FORMAT, POLICY_VERSION, "policy file")
     try:
         net = AgentMLP(NetSpec.from_dict(blob["net"]))
         net.load_state_dict(blob["state_dict"])
