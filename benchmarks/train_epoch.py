@@ -20,7 +20,7 @@ Usage::
         [--repeats 5] [--threads 1]
 
 Without ``--dataset`` it collects a random-behaviour dataset of 4,800 transitions of
-``paper-2uav`` (with ``riskmarl.data.collect_dataset`` when available, else in memory).
+``paper-2uav`` with ``riskmarl.data.collect_dataset``.
 """
 
 from __future__ import annotations
@@ -28,10 +28,8 @@ from __future__ import annotations
 import argparse
 import itertools
 import statistics
-import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -39,62 +37,19 @@ import numpy as np
 import torch
 
 from riskmarl.algos import learner_config
-from riskmarl.envs import EnvConfig, get_preset, make_vector
+from riskmarl.data import collect_dataset, load_dataset
+from riskmarl.envs import get_preset
 from riskmarl.evaluate import GreedyActor, evaluate_policy
 from riskmarl.learner import OfflineLearner, train, train_config, transitions_from
 
-ROWS = 4800
-
-
-@dataclass
-class MemoryDataset:
-    observations: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-    next_observations: np.ndarray
-    terminals: np.ndarray
-    env: EnvConfig
-    metadata: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def env_config(self) -> EnvConfig:
-        return self.env
-
-
-def random_dataset(env: EnvConfig, rows: int, seed: int = 0) -> MemoryDataset:
-    """``rows`` transitions of uniformly random joint actions (whole episodes, then cut)."""
-    episodes = -(-rows // env.episode_length)
-    vec = make_vector(env, num_envs=episodes, autoreset=False)
-    obs, _ = vec.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    cols: list[list[np.ndarray]] = [[], [], [], [], []]
-    for _ in range(env.episode_length):
-        act = rng.integers(0, env.n_actions, size=(episodes, env.n_uavs))
-        nxt, rew, term, _trunc, _ = vec.step(act)
-        for c, v in zip(cols, (obs, act, rew, nxt, term), strict=True):
-            c.append(np.asarray(v))
-        obs = nxt
-    o, a, r, n, d = (np.stack(c, axis=1).reshape(-1, *c[0].shape[1:])[:rows] for c in cols)
-    return MemoryDataset(
-        o.astype(np.float32), a.astype(np.int64), r.astype(np.float32), n.astype(np.float32), d.astype(bool),
-        env, {"sha256": "in-memory-random", "env_config": env.to_dict()},
-    )
-
 
 def get_dataset(path: str | None, workdir: Path) -> Any:
-    env = get_preset("paper-2uav")
-    try:
-        from riskmarl.data import collect_dataset, load_dataset
-    except ImportError:
-        collect_dataset = load_dataset = None  # type: ignore[assignment]
+    """The given dataset file, or a random-behaviour 16 % ``paper-2uav`` dataset (4,800 rows)."""
     if path:
-        if load_dataset is None:
-            sys.exit("riskmarl.data is not available: cannot read --dataset")
         return load_dataset(path)
-    if collect_dataset is not None and load_dataset is not None:
-        out = collect_dataset(env, workdir / "random-16pct.h5", behaviour="random", fraction=0.16, progress=False)
-        return load_dataset(out)
-    return random_dataset(env, ROWS)
+    env = get_preset("paper-2uav")
+    out = collect_dataset(env, workdir / "random-16pct.h5", behaviour="random", fraction=0.16, progress=False)
+    return load_dataset(out)
 
 
 def matmul_rate(n_agents: int, batch: int, width: int, repeats: int = 300) -> float:
