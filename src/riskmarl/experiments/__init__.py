@@ -1,0 +1,34 @@
+"""Sweeps (on this machine or on Ray), the paper's reproductions, aggregation, plots and reports.
+
+- :mod:`~riskmarl.experiments.spec`: cells, grids, folder names, dataset cache keys;
+- :mod:`~riskmarl.experiments.cache`: the content-addressed dataset cache;
+- :mod:`~riskmarl.experiments.cell`: running one cell (skip, resume, failure isolation);
+- :mod:`~riskmarl.experiments.backends`: the local process pool and the Ray backend;
+- :mod:`~riskmarl.experiments.sweep`: the scheduler and the sweep table ``cells.csv``;
+- :mod:`~riskmarl.experiments.aggregate`: means and 95 % bootstrap intervals across seeds;
+- :mod:`~riskmarl.experiments.plots`, :mod:`~riskmarl.experiments.report`: figures and reports;
+- :mod:`~riskmarl.experiments.reproduce`: the paper's Figs. 4-8 and Table III as commands.
+
+Plots and reports read run folders only through their files (``metrics.csv``, ``summary.json``,
+``policy.pt``); nothing here imports training internals.
+"""
+
+from __future__ import annotations
+
+from riskmarl.experiments.aggregate import Estimate, bootstrap_band, bootstrap_ci, estimate
+from riskmarl.experiments.spec import CellSpec, DataParams, dataset_key, expand_grid, parse_seeds
+from riskmarl.experiments.sweep import SweepResult, run_sweep
+
+__all__ = [
+    "CellSpec",
+    "DataParams",
+    "Estimate",
+    "SweepResult",
+    "bootstrap_band",
+    "bootstrap_ci",
+    "dataset_key",
+    "estimate",
+    "expand_grid",
+    "parse_seeds",
+    "run_sweep",
+]

@@ -1,0 +1,315 @@
+"""One cell of a sweep: run it (or skip / resume it), isolate its failure, and read its result.
+
+A cell's run folder is ``DIR/runs/<cell name>/``: the learner's run folder (``config.json``,
+``metrics.csv``, ``checkpoints/``, ``policy.pt``, ``summary.json``) plus three files of the sweep:
+
+- ``cell.json``: the cell's parameters; a folder made with other parameters is refused;
+- ``cell_status.json``: ``status`` (``done`` or ``failed``), ``error`` (one line), ``wall_s``;
+- ``error.txt``: the traceback of the last failure (removed when the cell is run again).
+
+``summary.json`` present means finished: the cell is skipped. Otherwise, if
+``checkpoints/last.pt`` exists, training resumes from it (``train(..., resume=True)``); if not,
+it starts afresh. While a cell runs, its lock ``DIR/locks/<cell name>.lock`` is held, so that two
+sweeps on one folder never train the same cell at once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import json
+import os
+import time
+import traceback
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any, Protocol
+
+from riskmarl.errors import CheckpointError, ConfigError
+from riskmarl.experiments.aggregate import read_metrics_csv
+from riskmarl.experiments.cache import CollectFn, ensure_dataset
+from riskmarl.experiments.spec import LEARNER_KEYS_SET_BY_SWEEP, CellSpec
+
+CELL_FILE = "cell.json"
+CELL_STATUS_FILE = "cell_status.json"
+ERROR_FILE = "error.txt"
+SUMMARY_FILE = "summary.json"
+METRICS_FILE = "metrics.csv"
+LAST_CHECKPOINT = Path("checkpoints") / "last.pt"
+
+
+class Trainer(Protocol):
+    """What a cell needs to train (the default, :class:`LearnerTrainer`, is riskmarl's learner)."""
+
+    def train(self, cell: CellSpec, dataset: Path, run_dir: Path, resume: bool) -> None:
+        """Train the cell's algorithm on ``dataset`` into ``run_dir`` (resuming if ``resume``);
+        on return ``run_dir`` holds ``metrics.csv`` and ``summary.json``."""
+        ...
+
+    def behaviour(self, cell: CellSpec, dataset: Path, run_dir: Path) -> None:
+        """Evaluate the behaviour policy saved with ``dataset``; write the same files as ``train``."""
+        ...
+
+
+#: TrainConfig fields that a sweep sets itself (not settable with --set).
+TRAIN_FIELDS_SET_BY_SWEEP = LEARNER_KEYS_SET_BY_SWEEP
+
+
+def learner_classes() -> tuple[type, ...]:
+    """The config classes whose fields are a cell's learner keys: TrainConfig, then LearnerConfig."""
+    from riskmarl.algos import LearnerConfig
+    from riskmarl.learner import TrainConfig
+
+    return (TrainConfig, LearnerConfig)
+
+
+def learner_field_names() -> list[str]:
+    """Every learner key a sweep accepts (TrainConfig fields but algo/dataset/learner/seed, then
+    LearnerConfig fields)."""
+    names: list[str] = []
+    for cls in learner_classes():
+        names += [f.name for f in dataclasses.fields(cls) if f.name not in TRAIN_FIELDS_SET_BY_SWEEP]
+    return names
+
+
+def build_train_config(cell: CellSpec, dataset: Path) -> Any:
+    """The cell's :class:`riskmarl.learner.TrainConfig`: its preset, the training seed, the
+    dataset, and its learner overrides (TensorBoard off unless the cell turns it on)."""
+    from riskmarl.learner import TrainConfig, train_config
+
+    train_names = {f.name for f in dataclasses.fields(TrainConfig)}
+    overrides = dict(cell.learner)
+    for name in TRAIN_FIELDS_SET_BY_SWEEP:
+        if name in overrides:
+            raise ConfigError(
+                f"{name}: set by the sweep itself; allowed: the learner fields {', '.join(learner_field_names())}"
+            )
+    train_kw = {k: v for k, v in overrides.items() if k in train_names}
+    learner_kw = {k: v for k, v in overrides.items() if k not in train_names}
+    train_kw.setdefault("tensorboard", False)
+    return train_config(cell.algo, dataset, seed=cell.seed, **train_kw, **learner_kw)
+
+
+def validate_for_learner(cells: Sequence[CellSpec]) -> None:
+    """Check, before any work, what riskmarl's learner and collector would refuse: every distinct
+    learner config (built with a placeholder dataset path) and every dataset slice."""
+    from riskmarl.data import slice_rows
+
+    seen: set[str] = set()
+    for cell in cells:
+        if cell.kind == "train":
+            key = json.dumps([cell.algo, cell.learner], sort_keys=True, default=str)
+            if key not in seen:
+                seen.add(key)
+                build_train_config(cell, Path("dataset.h5"))
+        data = cell.data_params()
+        slice_rows(data.episodes * cell.env_config().episode_length, data.fraction, data.start)
+
+
+class LearnerTrainer:
+    """riskmarl's learner (:func:`riskmarl.learner.train`) and evaluation (:mod:`riskmarl.evaluate`)."""
+
+    def train(self, cell: CellSpec, dataset: Path, run_dir: Path, resume: bool) -> None:
+        from riskmarl.learner import train
+
+        config = build_train_config(cell, dataset)
+        # A folder with config.json holds a started run: resume it (from checkpoints/last.pt if one
+        # exists). Otherwise start afresh; ``overwrite`` clears only the learner's own files.
+        resume = resume or (run_dir / "config.json").is_file()
+        train(config, run_dir, resume=resume, overwrite=not resume, progress=False)
+
+    def behaviour(self, cell: CellSpec, dataset: Path, run_dir: Path) -> None:
+        """Evaluate the behaviour policy saved beside ``dataset`` (Table III's online MA-DQN row)
+        on the learner's test episodes; write ``config.json``, a one-row ``metrics.csv`` (epoch 0)
+        and ``summary.json``."""
+        from riskmarl.data import behaviour_policy_path
+        from riskmarl.evaluate import METRIC_KEYS, evaluate_policy
+        from riskmarl.learner import TrainConfig
+        from riskmarl.policy import load_policy
+
+        defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+        episodes = int(cell.learner.get("eval_episodes", defaults["eval_episodes"]))
+        eval_seed = int(cell.learner.get("eval_seed", defaults["eval_seed"]))
+        policy_path = Path(behaviour_policy_path(dataset))
+        policy = load_policy(policy_path)
+        t0 = time.perf_counter()
+        metrics = evaluate_policy(policy, cell.env_config(), episodes, eval_seed)
+        row = {"epoch": 0, **{k: metrics[k] for k in METRIC_KEYS}, "train_s": 0.0, "eval_s": time.perf_counter() - t0}
+        write_json(
+            run_dir / "config.json",
+            {
+                "kind": "behaviour",
+                "policy": str(policy_path),
+                "dataset": str(dataset),
+                "eval_episodes": episodes,
+                "eval_seed": eval_seed,
+                "env_config": cell.env_config().to_dict(),
+            },
+        )
+        with open(run_dir / METRICS_FILE, "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(row))
+            writer.writeheader()
+            writer.writerow(row)
+        write_json(run_dir / SUMMARY_FILE, {"kind": "behaviour", "final": row, "policy": str(policy_path)})
+
+
+def run_dir_of(out: str | os.PathLike[str], cell: CellSpec) -> Path:
+    return Path(out) / "runs" / cell.name
+
+
+def is_finished(run_dir: Path) -> bool:
+    return (run_dir / SUMMARY_FILE).is_file()
+
+
+@contextlib.contextmanager
+def try_lock(path: Path) -> Iterator[bool]:
+    """A non-blocking exclusive lock: yields True if taken, False if another process holds it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+") as handle:
+        try:
+            import fcntl
+        except ImportError:
+            yield True
+            return
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+
+
+def check_cell_file(run_dir: Path, cell: CellSpec) -> None:
+    """Refuse a run folder that was made for a cell with other parameters."""
+    path = run_dir / CELL_FILE
+    if not path.is_file():
+        return
+    try:
+        found = CellSpec.from_dict(json.loads(path.read_text())).canonical()
+    except (OSError, ValueError, KeyError, TypeError):
+        raise CheckpointError(f"{path}: unreadable cell file; delete {run_dir} to run the cell afresh") from None
+    if found != cell.canonical():
+        raise CheckpointError(
+            f"{path}: the folder holds a cell with other parameters (found {found}, expected {cell.canonical()}); "
+            "allowed: use another --out folder, or delete this run folder"
+        )
+
+
+def write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def record_failure(
+    run_dir: Path, cell: CellSpec, message: str, details: str | None = None, wall_s: float = 0.0
+) -> None:
+    """Write ``cell.json``, ``cell_status.json`` (status failed, the one-line error) and ``error.txt``."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if not (run_dir / CELL_FILE).is_file():
+        write_json(run_dir / CELL_FILE, cell.to_dict())
+    write_json(run_dir / CELL_STATUS_FILE, {"status": "failed", "error": message, "wall_s": wall_s})
+    (run_dir / ERROR_FILE).write_text((details or message).rstrip() + "\n")
+
+
+def execute_cell(
+    cell_data: dict[str, Any], out: str, trainer: Trainer | None = None, collect: CollectFn | None = None
+) -> dict[str, Any]:
+    """Run one cell (the task every backend executes). Never raises for a failure of the cell
+    itself: returns ``{"name", "status": "done" | "skipped" | "failed", "error", "wall_s"}``.
+    ``KeyboardInterrupt`` and ``SystemExit`` propagate (an interrupted sweep)."""
+    start = time.perf_counter()
+    cell = CellSpec.from_dict(cell_data)
+    out_path = Path(out)
+    run_dir = run_dir_of(out_path, cell)
+    with try_lock(out_path / "locks" / f"{cell.name}.lock") as locked:
+        if not locked:
+            return {"name": cell.name, "status": "failed", "error": "busy: another process is running this cell"}
+        try:
+            check_cell_file(run_dir, cell)
+            if is_finished(run_dir):
+                return {"name": cell.name, "status": "skipped", "error": "", "wall_s": 0.0}
+            run_dir.mkdir(parents=True, exist_ok=True)
+            write_json(run_dir / CELL_FILE, cell.to_dict())
+            (run_dir / ERROR_FILE).unlink(missing_ok=True)
+            (run_dir / CELL_STATUS_FILE).unlink(missing_ok=True)
+            dataset = ensure_dataset(out_path / "datasets", cell.env_config(), cell.data_params(), collect=collect)
+            engine = trainer if trainer is not None else LearnerTrainer()
+            if cell.kind == "behaviour":
+                engine.behaviour(cell, dataset, run_dir)
+            else:
+                engine.train(cell, dataset, run_dir, resume=(run_dir / LAST_CHECKPOINT).is_file())
+            if not is_finished(run_dir):
+                raise CheckpointError(f"{run_dir}: training returned but wrote no {SUMMARY_FILE}")
+            wall = time.perf_counter() - start
+            write_json(run_dir / CELL_FILE, cell.to_dict())  # in case the learner rewrote the folder
+            write_json(run_dir / CELL_STATUS_FILE, {"status": "done", "error": "", "wall_s": wall})
+            return {"name": cell.name, "status": "done", "error": "", "wall_s": wall}
+        except Exception as exc:
+            message = f"{type(exc).__name__}: {exc}".splitlines()[0][:500]
+            wall = time.perf_counter() - start
+            record_failure(run_dir, cell, message, traceback.format_exc(), wall)
+            return {"name": cell.name, "status": "failed", "error": message, "wall_s": wall}
+
+
+def cell_status(run_dir: Path) -> dict[str, Any]:
+    """``{"status": done | failed | pending, "error": ..., "wall_s": ...}`` of a run folder."""
+    info: dict[str, Any] = {}
+    path = run_dir / CELL_STATUS_FILE
+    if path.is_file():
+        with contextlib.suppress(OSError, ValueError):
+            info = json.loads(path.read_text())
+    if is_finished(run_dir):
+        return {"status": "done", "error": "", "wall_s": info.get("wall_s", "")}
+    if info.get("status") == "failed":
+        return {"status": "failed", "error": info.get("error", ""), "wall_s": info.get("wall_s", "")}
+    return {"status": "pending", "error": "", "wall_s": ""}
+
+
+def cell_row(out: Path, cell: CellSpec) -> dict[str, Any]:
+    """The cell's row of ``cells.csv``: name, group, algo, seed, kind, every parameter, status,
+    the number of epochs and the final (last epoch's) metrics, wall time and error."""
+    run_dir = run_dir_of(out, cell)
+    row: dict[str, Any] = {"name": cell.name, "group": cell.group, "algo": cell.algo, "seed": cell.seed}
+    row["kind"] = cell.kind
+    row.update(cell.params())
+    status = cell_status(run_dir)
+    row["status"] = status["status"]
+    metrics = read_metrics_csv(run_dir / METRICS_FILE) if status["status"] == "done" else []
+    if metrics:
+        last = metrics[-1]
+        row["epochs_done"] = int(last.get("epoch", len(metrics)))
+        row.update({k: v for k, v in last.items() if k != "epoch"})
+    row["wall_s"] = status["wall_s"]
+    row["error"] = status["error"]
+    return row
+
+
+__all__ = [
+    "CELL_FILE",
+    "CELL_STATUS_FILE",
+    "ERROR_FILE",
+    "LAST_CHECKPOINT",
+    "METRICS_FILE",
+    "SUMMARY_FILE",
+    "TRAIN_FIELDS_SET_BY_SWEEP",
+    "LearnerTrainer",
+    "Trainer",
+    "build_train_config",
+    "cell_row",
+    "cell_status",
+    "check_cell_file",
+    "execute_cell",
+    "is_finished",
+    "learner_classes",
+    "learner_field_names",
+    "record_failure",
+    "run_dir_of",
+    "try_lock",
+    "validate_for_learner",
+]

@@ -1,0 +1,70 @@
+"""What the paper publishes about its experiments (Sec. VI), to set our results beside.
+
+Only Table III gives numbers; Figs. 4-8 are plots whose data the paper does not print, so for them
+the report sets our computed numbers beside the claims the paper's text makes about them.
+"""
+
+from __future__ import annotations
+
+#: Table III (3 UAVs, 15 devices, 6 % dataset, P_risk = lambda / 2.5, 150 epochs, 100 test
+#: episodes): algorithm -> (average return / 1000, CVaR_0.15 return / 1000, violations in %).
+PAPER_TABLE3: dict[str, tuple[float, float, float]] = {
+    "online-dqn": (-1.5633, -1.9611, 11.83),
+    "ma-dcqn": (-4.8993, -5.4930, 8.29),
+    "ma-qr-dcqn": (-4.2987, -4.5743, 6.85),
+    "ma-ccql": (-3.8518, -4.4695, 17.7),
+    "ma-ccqr": (-1.4028, -2.1775, 8.56),
+    "ma-ccqr-cvar": (-1.3641, -1.8513, 5.83),
+}
+
+#: The paper's names of the algorithms (and of the online behaviour row).
+PAPER_NAMES: dict[str, str] = {
+    "online-dqn": "MA-DQN (online)",
+    "ma-diqn": "MA-DIQN",
+    "ma-dcqn": "MA-DCQN",
+    "ma-ciql": "MA-CIQL",
+    "ma-ccql": "MA-CCQL",
+    "ma-qr-diqn": "MA-QR-DIQN",
+    "ma-qr-dcqn": "MA-QR-DCQN",
+    "ma-ciqr": "MA-CIQR",
+    "ma-ccqr": "MA-CCQR",
+    "ma-ciqr-cvar": "MA-CIQR-CVaR",
+    "ma-ccqr-cvar": "MA-CCQR-CVaR",
+}
+
+#: The claims of the paper's text about each figure (Sec. VI-C), quoted in the report beside our
+#: computed counterparts.
+PAPER_CLAIMS: dict[str, list[str]] = {
+    "fig4": [
+        "MA-DIQN and MA-QR-DIQN fail to converge in the offline setting.",
+        "MA-CIQL, MA-CIQR and MA-CIQR-CVaR show an increasing average return over the epochs.",
+        "MA-CIQR and MA-CIQR-CVaR converge fastest, in around 30 epochs; MA-CIQL converges more slowly.",
+    ],
+    "fig5": [
+        "MA-CIQR always achieves the best age-power trade-off (least sum-AoI and sum-power).",
+        "MA-DIQN and MA-QR-DIQN give the worst performance.",
+        "A large lambda makes the UAVs never serve a device: the idle point, zero power and the maximum AoI "
+        "A_max = 100 per device.",
+    ],
+    "fig6": [
+        "The risk-neutral MA-CIQR takes shortcuts through the risk region; the risk-sensitive MA-CIQR-CVaR "
+        "avoids entering it.",
+    ],
+    "fig7": [
+        "At 16 %, MA-CIQL fails to converge, while MA-CIQR and MA-CIQR-CVaR reach near-optimal performance "
+        "more slowly and less stably than their centralised variants.",
+        "At 6 %, a significant gap separates the independent schemes from their centralised counterparts.",
+        "Centralised training does not help MA-DCQN and MA-QR-DCQN.",
+    ],
+    "fig8": [
+        "MA-CCQR and MA-CCQR-CVaR gain significantly over their independent variants.",
+        "MA-CIQL and MA-CCQL perform similarly (both poorly) in this low-data regime.",
+        "MA-CIQR-CVaR has a worse average return than MA-CIQR, while MA-CCQR-CVaR is comparable to MA-CCQR.",
+    ],
+    "table3": [
+        "MA-CCQR-CVaR has the lowest percentage of violations and the largest CVaR_0.15 return, and a slightly "
+        "better average return than MA-CCQR.",
+    ],
+}
+
+__all__ = ["PAPER_CLAIMS", "PAPER_NAMES", "PAPER_TABLE3"]

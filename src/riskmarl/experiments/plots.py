@@ -1,0 +1,203 @@
+"""Figures of the reproductions, drawn with matplotlib's Agg canvas (no display, no pyplot state).
+
+Every figure is saved twice, as ``<stem>.png`` (150 dpi) and ``<stem>.pdf``. Curves show the
+mean over seeds as a line and the 95 % bootstrap band (:mod:`riskmarl.experiments.aggregate`) as
+a shaded area; trade-off points show the mean with the interval as error bars.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+
+from riskmarl.envs import EnvConfig
+from riskmarl.experiments.aggregate import Curve, Estimate
+
+#: One colour per algorithm family (independent and centralised variants share it; centralised
+#: ones are dashed), so that figures are comparable.
+FAMILY_COLOURS = {
+    "dqn": "#7f7f7f",
+    "qr-dqn": "#8c564b",
+    "cql": "#1f77b4",
+    "cqr": "#2ca02c",
+    "cqr-cvar": "#d62728",
+    "online": "#000000",
+}
+UAV_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2")
+
+
+def style_of(algo: str) -> dict[str, object]:
+    """Colour and line style of an algorithm preset name (e.g. ``ma-ccqr-cvar``)."""
+    family = {
+        "ma-diqn": "dqn",
+        "ma-dcqn": "dqn",
+        "ma-qr-diqn": "qr-dqn",
+        "ma-qr-dcqn": "qr-dqn",
+        "ma-ciql": "cql",
+        "ma-ccql": "cql",
+        "ma-ciqr": "cqr",
+        "ma-ccqr": "cqr",
+        "ma-ciqr-cvar": "cqr-cvar",
+        "ma-ccqr-cvar": "cqr-cvar",
+    }.get(algo, "online")
+    centralised = algo in ("ma-dcqn", "ma-ccql", "ma-qr-dcqn", "ma-ccqr", "ma-ccqr-cvar")
+    return {"color": FAMILY_COLOURS[family], "linestyle": "--" if centralised else "-"}
+
+
+def save(fig: Figure, stem: Path) -> list[Path]:
+    """Save ``fig`` as ``stem.png`` and ``stem.pdf``; returns both paths."""
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
+    fig.savefig(paths[0], dpi=150, bbox_inches="tight")
+    fig.savefig(paths[1], bbox_inches="tight")
+    return paths
+
+
+@dataclass(frozen=True)
+class CurvePanel:
+    """One axes of a curve figure."""
+
+    title: str
+    curves: Sequence[tuple[str, Curve]]  # (algo preset name, its curve)
+
+
+def plot_curves(
+    panels: Sequence[CurvePanel], stem: Path, ylabel: str, xlabel: str = "training epoch", suptitle: str = ""
+) -> list[Path]:
+    """Mean curve and 95 % band per algorithm, one axes per panel side by side."""
+    fig = Figure(figsize=(6.4 * len(panels), 4.4))
+    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    for ax, panel in zip(axes, panels, strict=True):
+        for algo, c in panel.curves:
+            if c.epochs.size == 0:
+                continue
+            style = style_of(algo)
+            ax.plot(c.epochs, c.mean, label=f"{c.label} (n={c.n})", linewidth=1.6, **style)  # type: ignore[arg-type]
+            if c.n >= 2:
+                ax.fill_between(c.epochs, c.low, c.high, color=style["color"], alpha=0.18, linewidth=0)
+        ax.set_title(panel.title, fontsize=10)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+    # One legend, right of the last panel, so that it hides no curve.
+    handles, labels = axes[-1].get_legend_handles_labels()
+    if handles:
+        axes[-1].legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=11)
+    return save(fig, stem)
+
+
+@dataclass(frozen=True)
+class TradeoffPoint:
+    """One trained setting (one lambda): sum-power and sum-AoI over seeds."""
+
+    power_weight: float
+    sum_power_w: Estimate
+    sum_aoi: Estimate
+
+
+def plot_tradeoff(
+    series: Sequence[tuple[str, str, Sequence[TradeoffPoint]]],
+    stem: Path,
+    idle: tuple[float, float] | None = None,
+    title: str = "",
+) -> list[Path]:
+    """Sum-AoI against sum-power: one line per algorithm through its lambda points (sorted by
+    power), error bars for the 95 % intervals, and the idle point (never serve) as a star.
+
+    ``series`` holds ``(algo preset name, label, points)``.
+    """
+    fig = Figure(figsize=(6.8, 4.8))
+    ax = fig.subplots()
+    for algo, label, points in series:
+        pts = sorted(points, key=lambda p: p.sum_power_w.mean)
+        if not pts:
+            continue
+        xs = np.array([p.sum_power_w.mean for p in pts])
+        ys = np.array([p.sum_aoi.mean for p in pts])
+        xerr = _errors([p.sum_power_w for p in pts])
+        yerr = _errors([p.sum_aoi for p in pts])
+        style = style_of(algo)
+        ax.errorbar(xs, ys, xerr=xerr, yerr=yerr, marker="o", markersize=5, capsize=2, label=label, **style)  # type: ignore[arg-type]
+    if idle is not None:
+        ax.plot([idle[0]], [idle[1]], marker="*", markersize=14, color="black", linestyle="none", label="idle point")
+    ax.set_xlabel("sum-power (W, per step)")
+    ax.set_ylabel("sum-AoI (per step)")
+    if title:
+        ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    return save(fig, stem)
+
+
+def _errors(estimates: Sequence[Estimate]) -> np.ndarray | None:
+    if not any(e.n >= 2 for e in estimates):
+        return None
+    lo = [e.mean - e.low if e.n >= 2 and not math.isnan(e.low) else 0.0 for e in estimates]
+    hi = [e.high - e.mean if e.n >= 2 and not math.isnan(e.high) else 0.0 for e in estimates]
+    return np.array([lo, hi])
+
+
+@dataclass(frozen=True)
+class TrajectoryPanel:
+    """One episode's UAV cells ``positions [T + 1, I, 2]`` (start cell first)."""
+
+    title: str
+    positions: np.ndarray
+
+
+def plot_trajectories(
+    config: EnvConfig, panels: Sequence[TrajectoryPanel], stem: Path, suptitle: str = ""
+) -> list[Path]:
+    """The grid with the risk region shaded, devices as crosses and each UAV's path (start: circle,
+    end: square), one axes per panel."""
+    fig = Figure(figsize=(4.8 * len(panels), 4.9))
+    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    g = config.grid_size
+    for ax, panel in zip(axes, panels, strict=True):
+        pos = np.asarray(panel.positions)
+        assert pos.ndim == 3 and pos.shape[1:] == (config.n_uavs, 2), pos.shape  # [T + 1, I, 2]
+        for x, y in config.risk_cells:
+            ax.add_patch(Rectangle((x - 0.5, y - 0.5), 1, 1, color="#f4b6b6", linewidth=0, zorder=0))
+        dev = np.asarray(config.devices)
+        ax.scatter(dev[:, 0], dev[:, 1], marker="x", s=60, color="black", zorder=3, label="devices")
+        for i in range(config.n_uavs):
+            colour = UAV_COLOURS[i % len(UAV_COLOURS)]
+            # A small per-UAV offset keeps overlapping paths apart.
+            off = (i - (config.n_uavs - 1) / 2) * 0.12
+            xs, ys = pos[:, i, 0] + off, pos[:, i, 1] + off
+            ax.plot(xs, ys, color=colour, linewidth=1.5, alpha=0.85, zorder=2, label=f"UAV {i + 1}")
+            ax.plot(xs[0], ys[0], marker="o", color=colour, markersize=8, zorder=4)
+            ax.plot(xs[-1], ys[-1], marker="s", color=colour, markersize=8, zorder=4)
+        ax.set_xlim(-0.5, g - 0.5)
+        ax.set_ylim(-0.5, g - 0.5)
+        ax.set_xticks(range(g))
+        ax.set_yticks(range(g))
+        ax.set_aspect("equal")
+        ax.grid(True, alpha=0.3)
+        ax.set_title(panel.title, fontsize=10)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=config.n_uavs + 1)
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=11)
+    return save(fig, stem)
+
+
+__all__ = [
+    "CurvePanel",
+    "TradeoffPoint",
+    "TrajectoryPanel",
+    "plot_curves",
+    "plot_tradeoff",
+    "plot_trajectories",
+    "save",
+    "style_of",
+]

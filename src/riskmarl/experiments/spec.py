@@ -1,0 +1,424 @@
+"""Sweep cells: what one run of a sweep is, how a grid expands into cells, and how they are named.
+
+A *cell* is one training run (or one evaluation of a behaviour policy): an algorithm preset, a
+training seed, a scenario and three groups of overrides:
+
+- ``env``: fields of :class:`~riskmarl.envs.EnvConfig` (``power_weight``, ``risk_penalty``, ...);
+- ``data``: parameters of the offline dataset (:class:`DataParams`: ``behaviour``, ``fraction``,
+  ``start``, ``episodes``, ``data_seed``);
+- ``learner``: fields of the learner's config (``epochs``, ``eval_episodes``, ``lr``, ...).
+
+The training seed varies per cell; the dataset seed ``data_seed`` (default 0) is a separate
+parameter, so that a sweep over seeds trains several times on *one* dataset, as the paper does.
+
+Each cell's run folder is named by its parameters, e.g.
+``algo=ma-ccqr__fraction=0.06__power_weight=500__seed=0``: the algorithm first, then the keys in
+:attr:`CellSpec.name_keys` (sorted), then the seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from riskmarl.configs import parse_value
+from riskmarl.envs import EnvConfig, resolve
+from riskmarl.errors import ConfigError
+
+#: A cell trains an offline algorithm ("train") or evaluates the dataset's behaviour policy
+#: ("behaviour": the online MA-DQN row of Table III).
+CellKind = Literal["train", "behaviour"]
+
+#: The ``algo`` of a behaviour cell (the online MA-DQN that collected the dataset).
+BEHAVIOUR_ALGO = "online-dqn"
+
+
+@dataclass(frozen=True)
+class DataParams:
+    """How the offline dataset of a cell is collected (arguments of ``riskmarl.data.collect_dataset``)."""
+
+    behaviour: str = "online-dqn"
+    """The behaviour policy that collects the experience (see docs/datasets.md)."""
+
+    fraction: float = 0.16
+    """Share of the behaviour's experience kept as the dataset (the paper: 0.16 or 0.06). In (0, 1]."""
+
+    start: float = 0.5
+    """Where the kept slice starts, as a share of the experience (as published: 0.5). In [0, 1)."""
+
+    episodes: int = 300
+    """Episodes of experience the behaviour policy collects (as published: 300 of 100 steps)."""
+
+    data_seed: int = 0
+    """Seed of the collection. Separate from the training seed, so seeds vary training on one dataset."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.behaviour, str) or not self.behaviour:
+            raise ConfigError(f"behaviour: {self.behaviour!r} is not a name; allowed: a behaviour policy name")
+        _check_number("fraction", self.fraction, 0.0, 1.0, open_low=True)
+        _check_number("start", self.start, 0.0, 1.0, open_high=True)
+        for name in ("episodes", "data_seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(
+                    f"{name}: {value!r} is not an integer; allowed: an integer >= {int(name == 'episodes')}"
+                )
+        if self.episodes < 1:
+            raise ConfigError(f"episodes: {self.episodes} is too small; allowed: an integer >= 1")
+        if self.data_seed < 0:
+            raise ConfigError(f"data_seed: {self.data_seed} is negative; allowed: an integer >= 0")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+DATA_KEYS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(DataParams))
+ENV_KEYS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(EnvConfig))
+
+
+def _check_number(
+    name: str, value: Any, low: float, high: float, open_low: bool = False, open_high: bool = False
+) -> None:
+    lo, hi = ("(" if open_low else "["), (")" if open_high else "]")
+    allowed = f"a number in {lo}{low:g}, {high:g}{hi}"
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"{name}: {value!r} is not a finite number; allowed: {allowed}")
+    if value < low or value > high or (open_low and value == low) or (open_high and value == high):
+        raise ConfigError(f"{name}: {value!r} is out of range; allowed: {allowed}")
+
+
+# ---------------------------------------------------------------------------------------- cells
+@dataclass
+class CellSpec:
+    """One cell of a sweep. Plain JSON-ready values only, so that it pickles and round-trips."""
+
+    algo: str
+    """Algorithm preset name (``riskmarl.algos``), or ``online-dqn`` for a behaviour cell."""
+
+    seed: int
+    """Training seed (for a behaviour cell: recorded only; the policy is the dataset's)."""
+
+    scenario: str = "paper-2uav"
+    """Scenario preset the env overrides apply to."""
+
+    env: dict[str, Any] = field(default_factory=dict)
+    """Overrides of EnvConfig fields."""
+
+    data: dict[str, Any] = field(default_factory=dict)
+    """Overrides of DataParams fields."""
+
+    learner: dict[str, Any] = field(default_factory=dict)
+    """Overrides of the learner config's fields."""
+
+    name_keys: tuple[str, ...] = ()
+    """Parameters shown in the folder name (besides algo and seed)."""
+
+    kind: CellKind = "train"
+    """``train`` (an offline algorithm) or ``behaviour`` (evaluate the dataset's behaviour policy)."""
+
+    def __post_init__(self) -> None:
+        self.name_keys = tuple(self.name_keys)
+        for key in self.name_keys:
+            if self.param(key, _MISSING) is _MISSING:
+                raise ConfigError(
+                    f"name_keys: {key!r} is not a parameter of the cell; allowed: {', '.join(self.params())}"
+                )
+
+    # -------------------------------------------------------------- parameters
+    def params(self) -> dict[str, Any]:
+        """Every override by key (env, data, learner) plus ``scenario``."""
+        return {"scenario": self.scenario, **self.env, **self.data, **self.learner}
+
+    def param(self, key: str, default: Any = None) -> Any:
+        return self.params().get(key, default)
+
+    @property
+    def name(self) -> str:
+        """The run folder's name: ``algo=A__k1=v1__k2=v2__seed=S`` (keys sorted)."""
+        parts = [f"algo={format_value(self.algo)}"]
+        parts += [f"{key}={format_value(self.param(key))}" for key in sorted(self.name_keys)]
+        parts.append(f"seed={self.seed}")
+        return "__".join(parts)
+
+    @property
+    def group(self) -> str:
+        """The name without the seed: cells of one group differ only in their training seed."""
+        return self.name.rsplit("__seed=", 1)[0]
+
+    def env_config(self) -> EnvConfig:
+        return resolve(self.scenario, **self.env)
+
+    def data_params(self) -> DataParams:
+        return DataParams(**self.data)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "algo": self.algo,
+            "seed": self.seed,
+            "scenario": self.scenario,
+            "env": dict(self.env),
+            "data": dict(self.data),
+            "learner": dict(self.learner),
+            "name_keys": list(self.name_keys),
+            "kind": self.kind,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> CellSpec:
+        return cls(
+            algo=data["algo"],
+            seed=int(data["seed"]),
+            scenario=data.get("scenario", "paper-2uav"),
+            env=dict(data.get("env", {})),
+            data=dict(data.get("data", {})),
+            learner=dict(data.get("learner", {})),
+            name_keys=tuple(data.get("name_keys", ())),
+            kind=data.get("kind", "train"),
+        )
+
+    def canonical(self) -> str:
+        """A canonical JSON text of the cell (to detect a folder made with other parameters)."""
+        return json.dumps(_jsonable(self.to_dict()), sort_keys=True)
+
+
+_MISSING = object()
+
+
+def format_value(value: Any) -> str:
+    """A short, file-name-safe text for a parameter value.
+
+    Integers and integer-valued floats print without a decimal point (``500.0 -> 500``), other
+    floats with :func:`repr` (``0.06``), booleans as ``true``/``false``. A value whose text has
+    other characters than ``[A-Za-z0-9._+-]`` or is longer than 40 characters becomes ``h`` and
+    10 hex digits of the SHA-256 of its JSON text.
+    """
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, int):
+        text = str(value)
+    elif isinstance(value, float):
+        text = str(int(value)) if value.is_integer() and abs(value) < 1e15 else repr(value)
+    elif isinstance(value, str):
+        text = value
+    else:
+        text = json.dumps(_jsonable(value), sort_keys=True, separators=(",", ":"))
+    if len(text) > 40 or not re.fullmatch(r"[A-Za-z0-9._+-]+", text):
+        text = "h" + hashlib.sha256(json.dumps(_jsonable(value), sort_keys=True).encode()).hexdigest()[:10]
+    return text
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+# ------------------------------------------------------------------------- dataset cache key
+def dataset_key(env_config: EnvConfig, data: DataParams, version: str | None = None) -> str:
+    """Content address of a dataset: 16 hex digits of the SHA-256 of the resolved env config, the
+    collection parameters (behaviour, fraction, start, episodes) and the data seed, plus the
+    package version (a new release may collect differently). Same key -> one file."""
+    if version is None:
+        from riskmarl import __version__ as version
+    payload = {"env_config": env_config.to_dict(), "data": data.to_dict(), "riskmarl": version, "key_version": 1}
+    text = json.dumps(_jsonable(payload), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# ------------------------------------------------------------------ parsing of sweep flags
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,2,5"``; ``"3"``; ``"0-2,7"``. Order kept, duplicates dropped."""
+    seeds: list[int] = []
+    for part in str(text).split(","):
+        part = part.strip()
+        m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        if not m:
+            raise ConfigError(f"--seeds: {text!r} is not a seed list; allowed: e.g. 0-4, 0,1,2 or 3 (integers >= 0)")
+        lo, hi = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
+        if hi < lo:
+            raise ConfigError(f"--seeds: range {part!r} is empty; allowed: LOW-HIGH with LOW <= HIGH")
+        seeds += [s for s in range(lo, hi + 1) if s not in seeds]
+    return seeds
+
+
+def split_set(text: str) -> tuple[str, list[str]]:
+    """``"power_weight=100,500"`` -> ("power_weight", ["100", "500"]).
+
+    A value that is JSON (starts with ``[`` or ``{``) is one value: ``devices=[[1,2],[3,4]]``; give
+    several JSON values separated by ``;``.
+    """
+    if "=" not in text:
+        raise ConfigError(f"--set: {text!r} has no '='; allowed: KEY=VALUE[,VALUE...]")
+    key, _, values = text.partition("=")
+    key = key.strip().replace("-", "_")
+    if not key:
+        raise ConfigError(f"--set: {text!r} has no key; allowed: KEY=VALUE[,VALUE...]")
+    values = values.strip()
+    if values.startswith(("[", "{")):
+        items = [v.strip() for v in values.split(";")]
+    else:
+        items = [v.strip() for v in values.split(",")]
+    if not values or any(not v for v in items):
+        raise ConfigError(f"--set {key}: {values!r} has an empty value; allowed: KEY=VALUE[,VALUE...]")
+    return key, items
+
+
+def classify_key(key: str, learner_classes: Sequence[type] = ()) -> Literal["env", "data", "learner"]:
+    """Which group a ``--set`` key belongs to. ``env.KEY`` / ``data.KEY`` / ``learner.KEY`` force a group."""
+    if "." in key:
+        group = key.split(".", 1)[0]
+        if group in ("env", "data", "learner"):
+            return group  # type: ignore[return-value]
+    groups = []
+    if key in ENV_KEYS:
+        groups.append("env")
+    if key in DATA_KEYS:
+        groups.append("data")
+    learner_keys = _learner_keys(learner_classes)
+    if key in learner_keys:
+        groups.append("learner")
+    if len(groups) == 1:
+        return groups[0]  # type: ignore[return-value]
+    if len(groups) > 1:
+        raise ConfigError(
+            f"--set {key}: the key is a field of several configs ({', '.join(groups)}); "
+            f"allowed: write {' or '.join(g + '.' + key for g in groups)}"
+        )
+    import difflib
+
+    known = [*ENV_KEYS, *DATA_KEYS, *learner_keys]
+    close = difflib.get_close_matches(key, known, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise ConfigError(
+        f"--set {key}: unknown key{hint}; allowed: fields of EnvConfig, the dataset parameters "
+        f"({', '.join(DATA_KEYS)}) or fields of the learner config ({', '.join(learner_keys) or 'none available'})"
+    )
+
+
+#: Learner-config fields that a sweep sets itself (the training seed comes from ``--seeds``).
+LEARNER_KEYS_SET_BY_SWEEP = ("algo", "dataset", "learner", "seed")
+
+
+def _learner_keys(learner_classes: Sequence[type]) -> list[str]:
+    keys: list[str] = []
+    for cls in learner_classes:
+        keys += [
+            f.name for f in dataclasses.fields(cls) if f.name not in keys and f.name not in LEARNER_KEYS_SET_BY_SWEEP
+        ]
+    return keys
+
+
+def parse_set_values(
+    key: str, texts: Sequence[str], learner_classes: Sequence[type] = ()
+) -> tuple[str, str, list[Any]]:
+    """(group, field name, typed values) of one ``--set KEY=V1,V2`` flag, each value validated
+    against its field's type with :func:`riskmarl.configs.parse_value`. ``learner_classes`` are the
+    config dataclasses whose fields are learner keys (the first that has the field types it)."""
+    group = classify_key(key, learner_classes)
+    name = key.split(".", 1)[1] if "." in key else key
+    cls: type | None
+    if group == "env":
+        cls = EnvConfig
+    elif group == "data":
+        cls = DataParams
+    else:
+        cls = next((c for c in learner_classes if name in {f.name for f in dataclasses.fields(c)}), None)
+        if name in LEARNER_KEYS_SET_BY_SWEEP:
+            cls = None
+        if cls is None:
+            raise ConfigError(
+                f"--set {key}: {name!r} is not a learner field; allowed: {', '.join(_learner_keys(learner_classes))}"
+            )
+    values = [parse_value(cls, name, t) for t in texts]
+    return group, name, values
+
+
+def expand_grid(
+    algos: Sequence[str],
+    seeds: Sequence[int],
+    grid: Sequence[tuple[str, str, Sequence[Any]]] = (),
+    scenario: str = "paper-2uav",
+    fixed_env: dict[str, Any] | None = None,
+    fixed_data: dict[str, Any] | None = None,
+    fixed_learner: dict[str, Any] | None = None,
+) -> list[CellSpec]:
+    """Every combination of ``algos x grid values x seeds`` as cells (seeds vary fastest).
+
+    ``grid`` holds ``(group, field, values)`` triples (from :func:`parse_set_values`); every grid
+    field is part of the folder names, even with a single value, so that adding a value later
+    keeps the old folders. Each cell's env config and data parameters are validated here, before
+    any work starts.
+    """
+    if not algos:
+        raise ConfigError("--algos: no algorithm given; allowed: a comma-separated list of presets")
+    if not seeds:
+        raise ConfigError("--seeds: no seed given; allowed: e.g. 0-4")
+    names = [name for _, name, _ in grid]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise ConfigError(f"--set: {', '.join(sorted(dup))} given more than once; allowed: each key once")
+    cells: list[CellSpec] = []
+    value_lists = [list(values) for _, _, values in grid]
+    for algo in algos:
+        for combo in itertools.product(*value_lists):
+            groups: dict[str, dict[str, Any]] = {
+                "env": dict(fixed_env or {}),
+                "data": dict(fixed_data or {}),
+                "learner": dict(fixed_learner or {}),
+            }
+            for (group, name, _), value in zip(grid, combo, strict=True):
+                groups[group][name] = value
+            for seed in seeds:
+                cell = CellSpec(
+                    algo=algo,
+                    seed=int(seed),
+                    scenario=scenario,
+                    env=dict(groups["env"]),
+                    data=dict(groups["data"]),
+                    learner=dict(groups["learner"]),
+                    name_keys=tuple(names),
+                    kind="behaviour" if algo == BEHAVIOUR_ALGO else "train",
+                )
+                cells.append(cell)
+    validate_cells(cells)
+    return cells
+
+
+def validate_cells(cells: Iterable[CellSpec]) -> None:
+    """Resolve every cell's env config and data parameters (raising ConfigError on a bad value)
+    and refuse two cells with one folder name."""
+    seen: dict[str, CellSpec] = {}
+    for cell in cells:
+        cell.env_config()
+        cell.data_params()
+        prev = seen.get(cell.name)
+        if prev is not None and prev.canonical() != cell.canonical():
+            raise ConfigError(f"cells: two different cells share the folder name {cell.name!r}; name them by more keys")
+        seen[cell.name] = cell
+
+
+__all__ = [
+    "BEHAVIOUR_ALGO",
+    "DATA_KEYS",
+    "ENV_KEYS",
+    "CellKind",
+    "CellSpec",
+    "DataParams",
+    "classify_key",
+    "dataset_key",
+    "expand_grid",
+    "format_value",
+    "parse_seeds",
+    "parse_set_values",
+    "split_set",
+    "validate_cells",
+]

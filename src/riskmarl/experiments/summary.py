@@ -1,0 +1,85 @@
+"""``riskmarl summarize DIR``: aggregate a sweep folder's cells across training seeds.
+
+Every cell with a folder under ``DIR/runs`` is read (its ``cell.json`` and final metrics); cells
+that differ only in their training seed form a group, and each group gets the mean and the 95 %
+bootstrap interval (:mod:`riskmarl.experiments.aggregate`) of every metric over its finished
+seeds. Written to ``DIR/summary.csv`` and ``DIR/summary.md``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from riskmarl.errors import ConfigError
+from riskmarl.experiments.aggregate import aggregate, estimate_of
+from riskmarl.experiments.report import markdown_table
+from riskmarl.experiments.spec import CellSpec
+from riskmarl.experiments.sweep import load_sweep_cells, table_rows, write_csv
+
+DEFAULT_METRICS = ("return_avg", "return_cvar", "violations_pct", "sum_aoi", "sum_power_w")
+
+
+def summarize(
+    out: str | os.PathLike[str], metrics: Sequence[str] = DEFAULT_METRICS, cells: Sequence[CellSpec] | None = None
+) -> tuple[list[dict[str, Any]], str]:
+    """Aggregate the cells of the sweep folder ``out`` (or the given ``cells``) across seeds.
+
+    Returns the summary rows (group keys, ``n``, ``<metric>_mean / _ci_low / _ci_high / _n``,
+    plus ``seeds_total`` and ``seeds_failed``) and their Markdown table; writes both files.
+    """
+    out = Path(out)
+    if not (out / "runs").is_dir():
+        raise ConfigError(f"DIR: {out} holds no sweep (no runs/ folder); allowed: the --out folder of a sweep")
+    cells = list(cells) if cells is not None else load_sweep_cells(out)
+    if not cells:
+        raise ConfigError(f"DIR: {out}/runs holds no cell folder; allowed: the --out folder of a started sweep")
+    rows = table_rows(out, cells)
+    keys = ["algo"]
+    for cell in cells:
+        keys += [k for k in sorted(cell.name_keys) if k not in keys]
+    for row in rows:
+        for k in keys:
+            row.setdefault(k, "")
+    summary = aggregate(rows, ["group", *keys], metrics)
+    by_group: dict[str, list[dict[str, Any]]] = {}
+    for row in rows:
+        by_group.setdefault(row["group"], []).append(row)
+    for srow in summary:
+        members = by_group.get(srow["group"], [])
+        srow["seeds_total"] = len(members)
+        srow["seeds_failed"] = sum(r["status"] == "failed" for r in members)
+    # Groups with no finished seed still get a row (n = 0), so nothing silently disappears.
+    seen = {s["group"] for s in summary}
+    for group, members in by_group.items():
+        if group not in seen:
+            first = members[0]
+            summary.append(
+                {
+                    "group": group,
+                    **{k: first.get(k, "") for k in keys},
+                    "n": 0,
+                    "seeds_total": len(members),
+                    "seeds_failed": sum(r["status"] == "failed" for r in members),
+                }
+            )
+    write_csv(out / "summary.csv", summary)
+    columns = [*keys, "n", *metrics, "failed"]
+    md_rows = []
+    for srow in summary:
+        values = [str(srow.get(k, "")) for k in keys] + [f"{srow['n']}/{srow['seeds_total']}"]
+        for metric in metrics:
+            values.append(estimate_of(srow, metric).format(4) if srow["n"] else "n/a")
+        values.append(str(srow["seeds_failed"]))
+        md_rows.append(values)
+    text = markdown_table(columns, md_rows)
+    (out / "summary.md").write_text(
+        "Mean over training seeds ± half-width of the 95 % percentile-bootstrap interval (10,000 resamples, "
+        "seed 0); n = finished seeds / seeds.\n\n" + text + "\n"
+    )
+    return summary, text
+
+
+__all__ = ["DEFAULT_METRICS", "summarize"]
