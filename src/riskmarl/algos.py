@@ -148,6 +148,11 @@ class Algorithm:
 
 _Q = {"n_quantiles": 1, "lr": 1e-4, "target_tau": 1e-3, "grad_clip": 1.0}
 _QR = {"n_quantiles": 8, "lr": 1e-5, "target_tau": 1e-2, "grad_clip": 0.0, "huber_kappa": 1.0}
+#: The centralised quantile variants as the published experiments ran them: their training code
+#: used learning rate 1e-4, target tau 1e-3 and clipping 1 for every centralised variant (the
+#: paper's text gives 1e-5 for all distributional schemes). Its re-creation of the optimiser for
+#: every mini-batch is a defect and is not copied. docs/algorithms.md says more.
+_QR_CENTRAL = {**_QR, "lr": 1e-4, "target_tau": 1e-3, "grad_clip": 1.0}
 _CVAR = 0.15
 
 
@@ -169,7 +174,7 @@ ALGORITHMS: dict[str, Algorithm] = {
         _algo("ma-qr-diqn", "MA-QR-DIQN", "(17)-(18), alpha = 0", "independent QR-DQN per agent", **_QR),
         _algo(
             "ma-qr-dcqn", "MA-QR-DCQN", "(25)-(26), alpha = 0", "QR-DQN on the summed quantiles",
-            mixing="vdn", **_QR,
+            mixing="vdn", **_QR_CENTRAL,
         ),
         _algo(
             "ma-ciqr", "MA-CIQR", "(17)-(18), xi = 1", "independent conservative quantile regression",
@@ -177,7 +182,7 @@ ALGORITHMS: dict[str, Algorithm] = {
         ),
         _algo(
             "ma-ccqr", "MA-CCQR", "(25)-(26), xi = 1", "conservative quantile regression on the summed quantiles",
-            cql_alpha=1.0, mixing="vdn", **_QR,
+            cql_alpha=1.0, mixing="vdn", **_QR_CENTRAL,
         ),
         _algo(
             "ma-ciqr-cvar", "MA-CIQR-CVaR", "(17)-(19), xi = 0.15",
@@ -187,7 +192,7 @@ ALGORITHMS: dict[str, Algorithm] = {
         _algo(
             "ma-ccqr-cvar", "MA-CCQR-CVaR", "(25)-(26), (19), xi = 0.15",
             "conservative quantile regression on the summed quantiles, greedy on CVaR_0.15",
-            cql_alpha=1.0, risk_level=_CVAR, mixing="vdn", **_QR,
+            cql_alpha=1.0, risk_level=_CVAR, mixing="vdn", **_QR_CENTRAL,
         ),
     )
 }

@@ -26,8 +26,11 @@ def test_presets_are_the_published_hyperparameters() -> None:
         assert c.gamma == 0.99 and c.batch_size == 128 and c.hidden == (256, 256)
         assert c.mixing == ("vdn" if "-dc" in name or "-cc" in name else "independent")
         assert c.cql_alpha == (1.0 if "-ci" in name or "-cc" in name else 0.0)
-        if "qr" in name:
-            assert (c.n_quantiles, c.lr, c.target_tau, c.huber_kappa) == (8, 1e-5, 1e-2, 1.0)
+        if "qr" in name and c.mixing == "vdn":  # as the published centralised experiments ran
+            assert (c.n_quantiles, c.lr, c.target_tau, c.grad_clip, c.huber_kappa) == (8, 1e-4, 1e-3, 1.0, 1.0)
+            assert c.risk_level == (0.15 if name.endswith("cvar") else 1.0)
+        elif "qr" in name:
+            assert (c.n_quantiles, c.lr, c.target_tau, c.grad_clip, c.huber_kappa) == (8, 1e-5, 1e-2, 0.0, 1.0)
             assert c.risk_level == (0.15 if name.endswith("cvar") else 1.0)
         else:
             assert (c.n_quantiles, c.lr, c.target_tau, c.grad_clip, c.risk_level) == (1, 1e-4, 1e-3, 1.0, 1.0)

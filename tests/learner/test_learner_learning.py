@@ -3,20 +3,19 @@
 The dataset is the paper's: the 16 % slice (4,800 transitions from the midpoint) of 300 episodes
 of online independent DQN on ``paper-2uav`` (P_risk = 100), collected with
 ``riskmarl.data.collect_dataset`` (about a minute). MA-CIQL and MA-DIQN train 30 epochs, MA-CCQR
-and MA-CCQR-CVaR 60 (their lr of 1e-5 learns slowly: at 30 epochs both still violate ~1 % of
-the time and their order is noise). Each metric is the mean over the last 5 epochs' evaluations
-(100 test episodes each), which smooths the epoch-to-epoch noise of greedy policies. The whole
-file takes about 3 minutes on one core.
+and MA-CCQR-CVaR 60 (at 30 epochs their order is still noise). Each metric is the mean over
+the last 5 epochs' evaluations (100 test episodes each), which smooths the epoch-to-epoch noise
+of greedy policies. The whole file takes about 3 minutes on one core.
 
 Margins measured when the tests were written (torch 2.13 CPU, 1 thread, the collector of
 01:41 UTC on 2026-12-14; dataset sha256 61a3f097...):
 
 * MA-CIQL vs MA-DIQN, seed 0: average return -4.21 vs -5.16, a gap of 0.96 in the paper's units;
   asserted: a gap of at least 0.3.
-* MA-CCQR vs MA-CCQR-CVaR, seeds 0, 1, 2: violations 14.0 / 10.1 / 5.8 % vs 1.1 / 2.2 / 1.3 %, a
-  mean gap of 8.4 percentage points; asserted: the mean gap over the 3 seeds is positive. (On an
-  earlier collector's dataset the gap at epoch 60 was smaller but also positive: 2.4 / 2.3 % vs
-  1.2 / 1.1 % for seeds 1, 2. After 150 epochs, seed 0: 3.7 % vs 1.3 %.)
+* MA-CCQR vs MA-CCQR-CVaR (presets with lr 1e-4, target tau 1e-3, clip 1), seeds 0, 1, 2:
+  violations 17.7 / 19.0 / 20.6 % vs 15.5 / 18.9 / 19.8 %, a mean gap of 1.0 percentage point;
+  asserted: the mean gap over the 3 seeds is positive. (With lr 1e-5, the paper's text value, the
+  gap was larger: 14.0 / 10.1 / 5.8 % vs 1.1 / 2.2 / 1.3 %.)
 """
 
 from __future__ import annotations
@@ -31,8 +30,8 @@ from riskmarl.learner import read_metrics_csv, train, train_config
 
 pytestmark = pytest.mark.slow
 
-#: Epochs of the MA-CIQL / MA-DIQN runs and of the quantile runs (lr 1e-5 learns slowly: at 30 epochs
-#: the violation rates of MA-CCQR and MA-CCQR-CVaR are still both ~1 % and their order is noise).
+#: Epochs of the MA-CIQL / MA-DIQN runs and of the quantile runs (at 30 epochs the order of the
+#: violation rates of MA-CCQR and MA-CCQR-CVaR is still noise).
 EPOCHS_Q = 30
 EPOCHS_QR = 60
 LAST = 5

@@ -106,7 +106,7 @@ def test_out_folder_holding_a_run_is_refused(tmp_path: Path, tiny_dataset: Any) 
     train(tiny_config(epochs=1), out, dataset=tiny_dataset, progress=False)
     with pytest.raises(ConfigError, match="already holds a run"):
         train(tiny_config(epochs=1), out, dataset=tiny_dataset, progress=False)
-    with pytest.raises(ConfigError, match=r"holds a different run \(learner.lr: 1e-05 in the folder, 0.001 given"):
+    with pytest.raises(ConfigError, match=r"holds a different run \(learner.lr: 0.0001 in the folder, 0.001 given"):
         train(tiny_config(epochs=2, lr=1e-3), out, resume=True, dataset=tiny_dataset, progress=False)
     with pytest.raises(ConfigError, match="at most one"):
         train(tiny_config(epochs=1), out, resume=True, overwrite=True, dataset=tiny_dataset, progress=False)
