@@ -5,10 +5,11 @@ expected-value Q-function), the risk level xi, the conservative weight alpha and
 (independent learning or the sum of the per-agent values). Nothing in the learner branches on a
 preset's name; a preset is only a starting point whose fields stay overridable.
 
-The defaults are the published hyperparameters (``shared/REFERENCE_FACTS.md``, "Offline
-training"): Q-learning variants lr 1e-4, soft target tau 1e-3, gradient norm clip 1, alpha 1 for
-the conservative ones; quantile variants N = 8, lr 1e-5, soft target tau 1e-2, Huber threshold 1;
-the CVaR variants xi = 0.15. ``docs/algorithms.md`` gives each algorithm's equation.
+The defaults are the hyperparameters of the published experiments: Q-learning variants lr 1e-4,
+soft target tau 1e-3, gradient norm clip 1, alpha 1 for the conservative ones; independent
+quantile variants N = 8, lr 1e-5, soft target tau 1e-2, Huber threshold 1; centralised quantile
+variants N = 8 with lr 1e-4, tau 1e-3 and clip 1 (what the published centralised runs used); the
+CVaR variants xi = 0.15. ``docs/algorithms.md`` gives each algorithm's equation.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="aggregate a sweep folder across seeds: mean and 95 %% bootstrap CI per cell group",
         description=(
             "Aggregate every cell under DIR/runs across training seeds: for each group of cells that differ "
-            "only in their seed, the mean and the 95 %% percentile-bootstrap interval (10,000 resamples, seed 0) "
+            "only in their seed, the mean and the 95 % percentile-bootstrap interval (10,000 resamples, seed 0) "
             "of each metric at the last epoch. Writes DIR/summary.csv and DIR/summary.md and prints the table."
         ),
     )
