@@ -18,6 +18,12 @@ target="."
 if [ -n "$extras" ]; then
   target=".[$extras]"
 fi
-# The constraints file also caps what pip may pull in for other packages' torch requirements.
-.venv/bin/python -m pip install --quiet --disable-pip-version-check "${find_links[@]}" -c constraints.txt torch==2.13.0
-.venv/bin/python -m pip install --quiet --disable-pip-version-check "${find_links[@]}" -c constraints.txt -e "$target"
+# pip warns about every package an extra index of the machine's own pip configuration lacks;
+# those lines say nothing about this project and are filtered out (every other line stays).
+quiet_pip() {
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check "${find_links[@]}" -c constraints.txt "$@" \
+    2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
+}
+# Torch first, from the pin, so that nothing later can pull in another build.
+quiet_pip torch==2.13.0
+quiet_pip -e "$target"
