@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,6 +23,7 @@ from riskmarl.envs.config import replace_config
 from riskmarl.errors import ConfigError
 from riskmarl.losses import MIXINGS, Mixing
 from riskmarl.risk import check_risk_level
+from riskmarl.validation import check_int, check_number
 
 
 @dataclass(frozen=True)
@@ -73,22 +73,22 @@ class LearnerConfig:
         self._validate()
 
     def _validate(self) -> None:
-        _check_int("n_quantiles", self.n_quantiles, 1)
+        check_int("n_quantiles", self.n_quantiles, 1)
         check_risk_level(self.risk_level)
         if self.n_quantiles == 1 and float(self.risk_level) != 1.0:
             raise ConfigError(
                 f"risk_level: {self.risk_level} needs quantiles, but n_quantiles is 1; "
                 "allowed: risk_level 1 with n_quantiles 1, or n_quantiles > 1"
             )
-        _check_float("cql_alpha", self.cql_alpha, low=0.0, low_open=False)
+        check_number("cql_alpha", self.cql_alpha, 0.0)
         if self.mixing not in MIXINGS:
             raise ConfigError(f"mixing: {self.mixing!r} is not allowed; allowed: {', '.join(MIXINGS)}")
-        _check_float("lr", self.lr, low=0.0, low_open=True)
-        _check_float("gamma", self.gamma, low=0.0, low_open=False, high=1.0, high_open=True)
-        _check_int("batch_size", self.batch_size, 1)
-        _check_float("target_tau", self.target_tau, low=0.0, low_open=True, high=1.0, high_open=False)
-        _check_float("grad_clip", self.grad_clip, low=0.0, low_open=False)
-        _check_float("huber_kappa", self.huber_kappa, low=0.0, low_open=True)
+        check_number("lr", self.lr, 0.0, low_open=True)
+        check_number("gamma", self.gamma, 0.0, 1.0, high_open=True)
+        check_int("batch_size", self.batch_size, 1)
+        check_number("target_tau", self.target_tau, 0.0, 1.0, low_open=True)
+        check_number("grad_clip", self.grad_clip, 0.0)
+        check_number("huber_kappa", self.huber_kappa, 0.0, low_open=True)
         if not isinstance(self.hidden, tuple) or not self.hidden or any(
             isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden
         ):
@@ -107,33 +107,6 @@ class LearnerConfig:
 
     def replace(self, **overrides: Any) -> LearnerConfig:
         return replace_config(self, **overrides)  # type: ignore[no-any-return]
-
-
-def _check_int(name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{name}: {value!r} is not an integer; allowed: an integer >= {minimum}")
-    if value < minimum:
-        raise ConfigError(f"{name}: {value} is too small; allowed: an integer >= {minimum}")
-
-
-def _check_float(
-    name: str,
-    value: Any,
-    low: float,
-    low_open: bool,
-    high: float | None = None,
-    high_open: bool = False,
-) -> None:
-    lo = ("(" if low_open else "[") + f"{low:g}"
-    hi = (f"{high:g}" + (")" if high_open else "]")) if high is not None else "inf)"
-    allowed = f"a number in {lo}, {hi}"
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(f"{name}: {value!r} is not a finite number; allowed: {allowed}")
-    bad = value <= low if low_open else value < low
-    if high is not None:
-        bad = bad or (value >= high if high_open else value > high)
-    if bad:
-        raise ConfigError(f"{name}: {value} is out of range; allowed: {allowed}")
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,7 @@ from riskmarl.losses import LossTerms, offline_loss
 from riskmarl.nets import AgentMLP, NetSpec
 from riskmarl.policy import QPolicy, atomic_torch_save, load_tagged, save_policy
 from riskmarl.risk import quantile_midpoints
+from riskmarl.validation import check_int
 
 CHECKPOINT_FORMAT = "riskmarl-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -123,11 +124,11 @@ class TrainConfig:
             object.__setattr__(self, "dataset", os.fspath(self.dataset))
         if not isinstance(self.dataset, str):
             raise ConfigError(f"dataset: {self.dataset!r} is not a path")
-        _check_int("epochs", self.epochs, 1)
-        _check_int("seed", self.seed, 0, 2**63 - 1)
-        _check_int("eval_episodes", self.eval_episodes, 1)
-        _check_int("eval_seed", self.eval_seed, 0, 2**62 - 1 - self.eval_episodes)
-        _check_int("threads", self.threads, 0)
+        check_int("epochs", self.epochs, 1)
+        check_int("seed", self.seed, 0, 2**63 - 1)
+        check_int("eval_episodes", self.eval_episodes, 1)
+        check_int("eval_seed", self.eval_seed, 0, 2**62 - 1 - self.eval_episodes)
+        check_int("threads", self.threads, 0)
         if self.select_by not in ("return_avg", "return_cvar"):
             raise ConfigError(f"select_by: {self.select_by!r} is not allowed; allowed: return_avg, return_cvar")
         if not isinstance(self.tensorboard, bool):
@@ -149,14 +150,6 @@ class TrainConfig:
 
     def replace(self, **overrides: Any) -> TrainConfig:
         return replace_config(self, **overrides)  # type: ignore[no-any-return]
-
-
-def _check_int(name: str, value: Any, minimum: int, maximum: int | None = None) -> None:
-    allowed = f"an integer >= {minimum}" if maximum is None else f"an integer in [{minimum}, {maximum}]"
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{name}: {value!r} is not an integer; allowed: {allowed}")
-    if value < minimum or (maximum is not None and value > maximum):
-        raise ConfigError(f"{name}: {value} is out of range; allowed: {allowed}")
 
 
 def train_config(

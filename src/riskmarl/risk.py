@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from riskmarl.errors import ConfigError
+from riskmarl.validation import check_number
 
 
 def quantile_midpoints(n_quantiles: int, risk_level: float = 1.0) -> torch.Tensor:
@@ -33,10 +34,7 @@ def quantile_midpoints(n_quantiles: int, risk_level: float = 1.0) -> torch.Tenso
 
 def check_risk_level(risk_level: float, name: str = "risk_level") -> None:
     """Raise :class:`ConfigError` unless ``0 < xi <= 1``."""
-    if isinstance(risk_level, bool) or not isinstance(risk_level, int | float) or not math.isfinite(risk_level):
-        raise ConfigError(f"{name}: {risk_level!r} is not a number; allowed: a number in (0, 1]")
-    if not 0.0 < float(risk_level) <= 1.0:
-        raise ConfigError(f"{name}: {risk_level} is out of range; allowed: a number in (0, 1]")
+    check_number(name, risk_level, 0.0, 1.0, low_open=True)
 
 
 def cvar_from_quantiles(quantiles: torch.Tensor) -> torch.Tensor:

@@ -33,7 +33,7 @@ def test_published_sizes() -> None:
         (0.16, -0.1, r"start: -0.1 is out of range"),
         (0.6, 0.5, r"needs rows 15000 .. 32999 but the run has 30000 transitions"),
         (1e-6, 0.5, r"is 0.03 rows; allowed: at least 1 row"),
-        (float("nan"), 0.5, r"fraction: nan is not a number"),
+        (float("nan"), 0.5, r"fraction: nan is not a finite number"),
     ],
 )
 def test_invalid_slices(fraction: float, start: float, message: str) -> None:

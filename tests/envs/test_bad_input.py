@@ -53,7 +53,7 @@ def test_wrong_actions_shape() -> None:
         ({"risk_cells": rectangle(0, 9, 0, 9)}, "risk region covers all 100 cells"),
         ({"p_risk": 1.5}, r"p_risk: 1.5 is not a probability; allowed: a number in \[0, 1\]"),
         ({"p_risk": -0.1}, "p_risk"),
-        ({"n_uavs": 0}, "n_uavs: 0 is too small"),
+        ({"n_uavs": 0}, r"n_uavs: 0 is out of range; allowed: an integer >= 1"),
         ({"devices": ()}, "no device"),
         ({"devices": ((1, 1), (1, 1))}, "more than one device"),
         ({"power_weight": float("nan")}, "power_weight"),

@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import os
 import sys
 from collections.abc import Callable
@@ -39,6 +38,7 @@ from riskmarl.data.online_dqn import Experience, OnlineDQNConfig, run_online_dqn
 from riskmarl.envs import EnvConfig, VectorUAVEnv, resolve
 from riskmarl.errors import ConfigError
 from riskmarl.policy import QPolicy, load_policy, save_policy
+from riskmarl.validation import check_int, check_number
 
 Behaviour = Literal["online-dqn", "random", "expert", "medium", "replay"]
 BEHAVIOURS: tuple[str, ...] = get_args(Behaviour)
@@ -74,13 +74,8 @@ def slice_rows(total: int, fraction: float, start: float) -> tuple[int, int]:
     ``first_row = round(start * total)``. E.g. 30,000 transitions, fraction 0.16, start 0.5:
     rows 15,000 .. 19,799 (4,800 rows); fraction 0.06: 1,800 rows.
     """
-    for name, value in (("fraction", fraction), ("start", start)):
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise ConfigError(f"{name}: {value!r} is not a number")
-    if not 0.0 < fraction <= 1.0:
-        raise ConfigError(f"fraction: {fraction} is out of range; allowed: a number in (0, 1]")
-    if not 0.0 <= start < 1.0:
-        raise ConfigError(f"start: {start} is out of range; allowed: a number in [0, 1)")
+    check_number("fraction", fraction, 0.0, 1.0, low_open=True)
+    check_number("start", start, 0.0, 1.0, high_open=True)
     first = round(start * total)
     n_rows = round(fraction * total)
     if n_rows < 1:
@@ -189,8 +184,7 @@ def collect_dataset(
         raise ConfigError(f"env_config: {env_config!r} is not an EnvConfig or a preset name")
     if behaviour not in BEHAVIOURS:
         raise ConfigError(f"behaviour: {behaviour!r} is not known; allowed: {', '.join(BEHAVIOURS)}")
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ConfigError(f"episodes: {episodes!r} is out of range; allowed: an integer >= 1")
+    check_int("episodes", episodes, 1)
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**62:
         raise ConfigError(f"seed: {seed!r} is out of range; allowed: an integer in [0, 2^62)")
     default_fraction, default_start = DEFAULT_SLICE[behaviour]
@@ -243,15 +237,13 @@ def collect_dataset(
         )
     else:
         rollout_batch = behaviour_options.pop("rollout_batch", DEFAULT_ROLLOUT_BATCH)
-        if isinstance(rollout_batch, bool) or not isinstance(rollout_batch, int) or rollout_batch < 1:
-            raise ConfigError(f"rollout_batch: {rollout_batch!r} is out of range; allowed: an integer >= 1")
+        check_int("rollout_batch", rollout_batch, 1)
         act: ActFn | None = None
         epsilon = 1.0
         if behaviour in ("expert", "medium"):
             policy, policy_meta = _policy_option(behaviour_options, env)
             epsilon = behaviour_options.pop("epsilon", DEFAULT_EPSILON[behaviour])
-            if isinstance(epsilon, bool) or not isinstance(epsilon, int | float) or not 0.0 <= epsilon <= 1.0:
-                raise ConfigError(f"epsilon: {epsilon!r} is out of range; allowed: a number in [0, 1]")
+            check_number("epsilon", epsilon, 0.0, 1.0)
             act = policy.act
             behaviour_meta.update(policy_meta, epsilon=float(epsilon))
         _no_more_options(behaviour, behaviour_options)

@@ -43,6 +43,7 @@ import torch
 from riskmarl.envs import EnvConfig, VectorUAVEnv
 from riskmarl.errors import ConfigError
 from riskmarl.nets import AgentMLP, NetSpec
+from riskmarl.validation import check_int, check_number
 
 
 @dataclass(frozen=True)
@@ -93,26 +94,14 @@ class OnlineDQNConfig:
         if not self.hidden or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden):
             raise ConfigError(f"hidden: {list(self.hidden)!r} is not a list of positive layer widths")
         for name in ("batch_size", "buffer_size", "epsilon_decay_steps", "torch_threads"):
-            _check_int(name, getattr(self, name), 1)
-        _check_int("learning_starts", self.learning_starts, 0)
-        # (name, lower bound, upper bound, lower bound excluded)
-        for name, low, high, low_open in (
-            ("lr", 0.0, math.inf, True),
-            ("adam_eps", 0.0, math.inf, True),
-            ("gamma", 0.0, 1.0, False),
-            ("epsilon_start", 0.0, 1.0, False),
-            ("epsilon_end", 0.0, 1.0, False),
-            ("tau", 0.0, 1.0, True),
-            ("max_grad_norm", 0.0, math.inf, False),
-        ):
-            value = getattr(self, name)
-            number = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-            if not number or not (value > low if low_open else value >= low) or value > high:
-                if high < math.inf:
-                    allowed = f"a number in {'(' if low_open else '['}{low:g}, {high:g}]"
-                else:
-                    allowed = f"a number {'>' if low_open else '>='} {low:g}"
-                raise ConfigError(f"{name}: {value!r} is out of range; allowed: {allowed}")
+            check_int(name, getattr(self, name), 1)
+        check_int("learning_starts", self.learning_starts, 0)
+        for name in ("lr", "adam_eps"):
+            check_number(name, getattr(self, name), 0.0, low_open=True)
+        for name in ("gamma", "epsilon_start", "epsilon_end"):
+            check_number(name, getattr(self, name), 0.0, 1.0)
+        check_number("tau", self.tau, 0.0, 1.0, low_open=True)
+        check_number("max_grad_norm", self.max_grad_norm, 0.0)
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -123,11 +112,6 @@ class OnlineDQNConfig:
         """Linear schedule: epsilon_start at step 0 to epsilon_end at epsilon_decay_steps, then flat."""
         frac = min(step / self.epsilon_decay_steps, 1.0)
         return self.epsilon_start + frac * (self.epsilon_end - self.epsilon_start)
-
-
-def _check_int(name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ConfigError(f"{name}: {value!r} is out of range; allowed: an integer >= {minimum}")
 
 
 @dataclass

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from dataclasses import dataclass
 from typing import Any
 
 from riskmarl.errors import ConfigError
+from riskmarl.validation import check_int, check_number
 
 Cell = tuple[int, int]
 
@@ -138,16 +138,16 @@ class EnvConfig:
 
     # ------------------------------------------------------------------ validation
     def _validate(self) -> None:
-        _check_int("n_uavs", self.n_uavs, minimum=1)
-        _check_int("grid_size", self.grid_size, minimum=1)
-        _check_int("aoi_max", self.aoi_max, minimum=1)
-        _check_int("episode_length", self.episode_length, minimum=1)
-        _check_int("move_cells", self.move_cells, minimum=0)
+        check_int("n_uavs", self.n_uavs, minimum=1)
+        check_int("grid_size", self.grid_size, minimum=1)
+        check_int("aoi_max", self.aoi_max, minimum=1)
+        check_int("episode_length", self.episode_length, minimum=1)
+        check_int("move_cells", self.move_cells, minimum=0)
         for name in ("cell_size_m", "channel_gain_1m", "bandwidth_hz", "packet_bits"):
-            _check_float(name, getattr(self, name), positive=True)
+            check_number(name, getattr(self, name), 0.0, low_open=True)
         for name in ("uav_height_m", "noise_power_w", "power_weight", "risk_penalty"):
-            _check_float(name, getattr(self, name), positive=False)
-        _check_float("p_risk", self.p_risk, positive=False)
+            check_number(name, getattr(self, name), 0.0)
+        check_number("p_risk", self.p_risk, 0.0)
         if not 0.0 <= float(self.p_risk) <= 1.0:
             raise ConfigError(f"p_risk: {self.p_risk!r} is not a probability; allowed: a number in [0, 1]")
         if not isinstance(self.time_limit_is_terminal, bool):
@@ -184,21 +184,6 @@ def _as_cells(name: str, value: Any) -> tuple[Cell, ...]:
             if isinstance(v, bool) or not isinstance(v, int | float) or float(v) != int(v):
                 raise ConfigError(f"{name}[{i}]: {value[i]!r} is not a pair of integer cell coordinates")
     return tuple((int(x), int(y)) for x, y in cells)
-
-
-def _check_int(name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{name}: {value!r} is not an integer; allowed: an integer >= {minimum}")
-    if value < minimum:
-        raise ConfigError(f"{name}: {value} is too small; allowed: an integer >= {minimum}")
-
-
-def _check_float(name: str, value: Any, positive: bool) -> None:
-    bound = "> 0" if positive else ">= 0"
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(f"{name}: {value!r} is not a finite number; allowed: a number {bound}")
-    if (positive and value <= 0) or (not positive and value < 0):
-        raise ConfigError(f"{name}: {value} is out of range; allowed: a number {bound}")
 
 
 def replace_config(config: Any, **overrides: Any) -> Any:

@@ -22,7 +22,6 @@ import dataclasses
 import hashlib
 import itertools
 import json
-import math
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ from typing import Any, Literal
 from riskmarl.configs import parse_value
 from riskmarl.envs import EnvConfig, resolve
 from riskmarl.errors import ConfigError
+from riskmarl.validation import check_int, check_number
 
 #: A cell trains an offline algorithm ("train") or evaluates the dataset's behaviour policy
 #: ("behaviour": the online MA-DQN row of Table III).
@@ -62,18 +62,10 @@ class DataParams:
     def __post_init__(self) -> None:
         if not isinstance(self.behaviour, str) or not self.behaviour:
             raise ConfigError(f"behaviour: {self.behaviour!r} is not a name; allowed: a behaviour policy name")
-        _check_number("fraction", self.fraction, 0.0, 1.0, open_low=True)
-        _check_number("start", self.start, 0.0, 1.0, open_high=True)
-        for name in ("episodes", "data_seed"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ConfigError(
-                    f"{name}: {value!r} is not an integer; allowed: an integer >= {int(name == 'episodes')}"
-                )
-        if self.episodes < 1:
-            raise ConfigError(f"episodes: {self.episodes} is too small; allowed: an integer >= 1")
-        if self.data_seed < 0:
-            raise ConfigError(f"data_seed: {self.data_seed} is negative; allowed: an integer >= 0")
+        check_number("fraction", self.fraction, 0.0, 1.0, low_open=True)
+        check_number("start", self.start, 0.0, 1.0, high_open=True)
+        check_int("episodes", self.episodes, 1)
+        check_int("data_seed", self.data_seed, 0)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -81,17 +73,6 @@ class DataParams:
 
 DATA_KEYS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(DataParams))
 ENV_KEYS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(EnvConfig))
-
-
-def _check_number(
-    name: str, value: Any, low: float, high: float, open_low: bool = False, open_high: bool = False
-) -> None:
-    lo, hi = ("(" if open_low else "["), (")" if open_high else "]")
-    allowed = f"a number in {lo}{low:g}, {high:g}{hi}"
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(f"{name}: {value!r} is not a finite number; allowed: {allowed}")
-    if value < low or value > high or (open_low and value == low) or (open_high and value == high):
-        raise ConfigError(f"{name}: {value!r} is out of range; allowed: {allowed}")
 
 
 # ---------------------------------------------------------------------------------------- cells

@@ -1,0 +1,43 @@
+"""Range checks for config values, shared by every config of the project.
+
+Each raises :class:`~riskmarl.errors.ConfigError` with one line naming the field, the value found
+and what is allowed, e.g. ``lr: -0.001 is out of range; allowed: a number in (0, inf)``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from riskmarl.errors import ConfigError
+
+
+def check_int(name: str, value: Any, minimum: int, maximum: int | None = None) -> None:
+    """``value`` must be an integer (not a bool) with ``minimum <= value <= maximum``."""
+    allowed = f"an integer >= {minimum}" if maximum is None else f"an integer in [{minimum}, {maximum}]"
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{name}: {value!r} is not an integer; allowed: {allowed}")
+    if value < minimum or (maximum is not None and value > maximum):
+        raise ConfigError(f"{name}: {value!r} is out of range; allowed: {allowed}")
+
+
+def check_number(
+    name: str,
+    value: Any,
+    low: float,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> None:
+    """``value`` must be a finite number in the interval from ``low`` to ``high`` (``None``: no
+    upper bound), each end excluded when its ``*_open`` flag is set."""
+    lo = ("(" if low_open else "[") + f"{low:g}"
+    hi = (f"{high:g}" + (")" if high_open else "]")) if high is not None else "inf)"
+    allowed = f"a number in {lo}, {hi}"
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"{name}: {value!r} is not a finite number; allowed: {allowed}")
+    bad = value <= low if low_open else value < low
+    if high is not None:
+        bad = bad or (value >= high if high_open else value > high)
+    if bad:
+        raise ConfigError(f"{name}: {value!r} is out of range; allowed: {allowed}")
