@@ -19,11 +19,10 @@ import difflib
 from dataclasses import dataclass
 from typing import Any
 
-from riskmarl.envs.config import replace_config
 from riskmarl.errors import ConfigError
-from riskmarl.losses import MIXINGS, Mixing
+from riskmarl.nets import MIXINGS, Mixing
 from riskmarl.risk import check_risk_level
-from riskmarl.validation import check_int, check_number
+from riskmarl.validation import check_int, check_number, replace_config
 
 
 @dataclass(frozen=True)

@@ -27,3 +27,7 @@ class DatasetError(RiskmarlError):
 
 class CheckpointError(RiskmarlError):
     """A checkpoint or run folder is missing, foreign or inconsistent."""
+
+
+class StorageError(RiskmarlError):
+    """A file could not be written (a full disk, a read-only folder); the previous version is intact."""

@@ -32,8 +32,8 @@ import torch
 from riskmarl.envs import EnvConfig, make_vector
 from riskmarl.errors import ConfigError
 from riskmarl.nets import AgentMLP, BatchedLinear
-from riskmarl.policy import QPolicy, greedy_actions
-from riskmarl.risk import empirical_cvar
+from riskmarl.policy import QPolicy
+from riskmarl.risk import empirical_cvar, greedy_actions
 
 #: Environment seed of test episode 0; episode b uses TEST_SEED + b.
 TEST_SEED = 1_000_000_000

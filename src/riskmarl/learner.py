@@ -50,14 +50,16 @@ import torch
 
 from riskmarl import __version__
 from riskmarl.algos import LearnerConfig, get_algorithm
-from riskmarl.envs.config import EnvConfig, replace_config
+from riskmarl.envs.config import EnvConfig
 from riskmarl.errors import CheckpointError, ConfigError, DatasetError
 from riskmarl.evaluate import METRIC_KEYS, TEST_SEED, GreedyActor, evaluate_policy
+from riskmarl.io import atomic_torch_save
 from riskmarl.losses import LossTerms, offline_loss
 from riskmarl.nets import AgentMLP, NetSpec
-from riskmarl.policy import QPolicy, atomic_torch_save, load_tagged, save_policy
+from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
+from riskmarl.policy import QPolicy, load_tagged, save_policy
 from riskmarl.risk import quantile_midpoints
-from riskmarl.validation import check_int
+from riskmarl.validation import check_int, replace_config
 
 CHECKPOINT_FORMAT = "riskmarl-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -273,30 +275,6 @@ def transitions_from(data: Any, env_config: EnvConfig, source: str = "dataset") 
 
 
 # ---------------------------------------------------------------------------------- learner
-def clip_grad_norm_per_agent_(params: list[torch.nn.Parameter], max_norm: float) -> torch.Tensor:
-    """Scale each agent's gradients so that their norm is at most ``max_norm``; returns the norms ``[I]``.
-
-    Every parameter is stacked over agents in dimension 0 (:class:`~riskmarl.nets.BatchedLinear`),
-    so agent i's gradient norm is over ``p.grad[i]`` of all parameters: the same as clipping each
-    agent's own network (``torch.nn.utils.clip_grad_norm_``, including its ``1e-6``).
-    """
-    grads = [p.grad for p in params if p.grad is not None]
-    sq = torch.stack([g.pow(2).flatten(1).sum(dim=1) for g in grads]).sum(dim=0)  # [I]
-    norms = sq.sqrt()
-    scale = (max_norm / (norms + 1e-6)).clamp(max=1.0)  # [I]
-    for g in grads:
-        g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
-    return norms
-
-
-def _adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
-    """Adam with PyTorch's defaults; the fused kernel where this PyTorch has it for CPU (>= 2.4)."""
-    try:
-        return torch.optim.Adam(params, lr=lr, fused=True)
-    except (RuntimeError, TypeError, ValueError):  # older PyTorch: no fused CPU Adam
-        return torch.optim.Adam(params, lr=lr, foreach=True)
-
-
 class OfflineLearner:
     """Every agent's network, its target copy and one Adam optimiser; :meth:`update` = one gradient step."""
 
@@ -315,7 +293,7 @@ class OfflineLearner:
         self.target = copy.deepcopy(self.net).requires_grad_(False)
         self.params = list(self.net.parameters())
         self.target_params = list(self.target.parameters())
-        self.optimizer = _adam(self.params, config.lr)
+        self.optimizer = make_adam(self.params, config.lr)
         self.taus = quantile_midpoints(config.n_quantiles, config.risk_level)  # [N]
         self.updates = 0
 
@@ -745,7 +723,6 @@ __all__ = [
     "OfflineLearner",
     "TrainConfig",
     "Transitions",
-    "clip_grad_norm_per_agent_",
     "load_checkpoint",
     "policy_from_checkpoint",
     "read_metrics_csv",

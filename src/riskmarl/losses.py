@@ -20,16 +20,11 @@ agent i's parameters appear only in agent i's term, so the gradients stay per ag
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import torch
 
-from riskmarl.policy import greedy_actions
-
-#: How per-agent values form the value the TD error is computed on.
-#: ``independent``: each agent's own value (eqs. (15), (17)); ``vdn``: their sum (eqs. (20), (24)).
-Mixing = Literal["independent", "vdn"]
-MIXINGS: tuple[Mixing, ...] = ("independent", "vdn")
+from riskmarl.nets import MIXINGS, Mixing
+from riskmarl.risk import greedy_actions
 
 
 def huber(u: torch.Tensor, kappa: float = 1.0) -> torch.Tensor:

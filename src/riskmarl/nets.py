@@ -10,10 +10,15 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from torch import nn
+
+#: How per-agent values form the value the TD error is computed on.
+#: ``independent``: each agent's own value (eqs. (15), (17)); ``vdn``: their sum (eqs. (20), (24)).
+Mixing = Literal["independent", "vdn"]
+MIXINGS: tuple[Mixing, ...] = ("independent", "vdn")
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,6 @@ With quantile midpoints at xi (2 j - 1) / (2 N) this mean is the CVaR_xi estimat
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -22,15 +21,12 @@ import torch
 
 from riskmarl.envs.config import EnvConfig
 from riskmarl.errors import CheckpointError
+from riskmarl.io import atomic_torch_save
 from riskmarl.nets import AgentMLP, NetSpec
+from riskmarl.risk import greedy_actions
 
 POLICY_FORMAT = "riskmarl-policy"
 POLICY_VERSION = 1
-
-
-def greedy_actions(values: torch.Tensor) -> torch.Tensor:
-    """``values [B, I, A, N] -> actions [B, I]``: argmax over actions of the mean over quantiles."""
-    return values.mean(dim=-1).argmax(dim=-1)
 
 
 class QPolicy:
@@ -51,20 +47,6 @@ class QPolicy:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         save_policy(path, self.net, self.env_config, self.risk_level, self.meta)
-
-
-def atomic_torch_save(obj: Any, path: str | os.PathLike[str]) -> None:
-    """``torch.save`` to a temporary file in the same folder, then rename into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_policy(

@@ -46,6 +46,15 @@ def cvar_from_quantiles(quantiles: torch.Tensor) -> torch.Tensor:
     return quantiles.mean(dim=-1)
 
 
+def greedy_actions(values: torch.Tensor) -> torch.Tensor:
+    """``values [B, I, A, N] -> actions [B, I]``: argmax over actions of the mean over quantiles.
+
+    The mean of the N xi-scaled quantiles is the CVaR_xi estimate of :func:`cvar_from_quantiles`, so
+    this is the greedy action of eq. (19) (with N = 1, the argmax of the Q-value, eq. (13)).
+    """
+    return cvar_from_quantiles(values).argmax(dim=-1)
+
+
 def tail_count(n: int, level: float) -> int:
     """How many of ``n`` samples form the worst ``level`` fraction: ``ceil(level * n)``, at least 1.
 
@@ -67,4 +76,11 @@ def empirical_cvar(samples: np.ndarray, level: float = 0.15) -> float:
     return float(values[: tail_count(values.size, level)].mean())
 
 
-__all__ = ["check_risk_level", "cvar_from_quantiles", "empirical_cvar", "quantile_midpoints", "tail_count"]
+__all__ = [
+    "check_risk_level",
+    "cvar_from_quantiles",
+    "empirical_cvar",
+    "greedy_actions",
+    "quantile_midpoints",
+    "tail_count",
+]

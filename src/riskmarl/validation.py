@@ -6,6 +6,8 @@ and what is allowed, e.g. ``lr: -0.001 is out of range; allowed: a number in (0,
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
 import math
 from typing import Any
 
@@ -41,3 +43,16 @@ def check_number(
         bad = bad or (value >= high if high_open else value > high)
     if bad:
         raise ConfigError(f"{name}: {value!r} is out of range; allowed: {allowed}")
+
+
+def replace_config(config: Any, **overrides: Any) -> Any:
+    """``dataclasses.replace`` that names an unknown field (with the closest known name)."""
+    names = [f.name for f in dataclasses.fields(config)]
+    for key in overrides:
+        if key not in names:
+            close = difflib.get_close_matches(key, names, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(
+                f"{key}: unknown field of {type(config).__name__}{hint}; known: {', '.join(names)}"
+            )
+    return dataclasses.replace(config, **overrides)

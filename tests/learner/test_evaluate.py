@@ -10,7 +10,8 @@ from riskmarl.envs import EnvConfig, get_preset
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import METRIC_KEYS, TEST_SEED, GreedyActor, evaluate_policy, rollout
 from riskmarl.nets import AgentMLP, NetSpec
-from riskmarl.policy import QPolicy, greedy_actions
+from riskmarl.policy import QPolicy
+from riskmarl.risk import greedy_actions
 
 
 def hover_no_device(env: EnvConfig):  # type: ignore[no-untyped-def]

@@ -11,7 +11,8 @@ import torch
 from riskmarl.algos import ALGORITHMS, LearnerConfig, get_algorithm, learner_config
 from riskmarl.envs import EnvConfig
 from riskmarl.errors import ConfigError, DatasetError
-from riskmarl.learner import OfflineLearner, TrainConfig, clip_grad_norm_per_agent_, train_config, transitions_from
+from riskmarl.learner import OfflineLearner, TrainConfig, train_config, transitions_from
+from riskmarl.optim import clip_grad_norm_per_agent_
 
 SMALL = (32, 32)
 

@@ -19,8 +19,7 @@ from riskmarl.losses import (
     squared_td_loss,
     td_target,
 )
-from riskmarl.policy import greedy_actions
-from riskmarl.risk import cvar_from_quantiles, empirical_cvar, quantile_midpoints, tail_count
+from riskmarl.risk import cvar_from_quantiles, empirical_cvar, greedy_actions, quantile_midpoints, tail_count
 
 T = torch.tensor
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from riskmarl.errors import ConfigError
-from riskmarl.validation import check_int, check_number
+from riskmarl.validation import check_int, check_number, replace_config
 
 Cell = tuple[int, int]
 
@@ -186,19 +186,4 @@ def _as_cells(name: str, value: Any) -> tuple[Cell, ...]:
     return tuple((int(x), int(y)) for x, y in cells)
 
 
-def replace_config(config: Any, **overrides: Any) -> Any:
-    """``dataclasses.replace`` that names an unknown field (with the closest known name)."""
-    import difflib
-
-    names = [f.name for f in dataclasses.fields(config)]
-    for key in overrides:
-        if key not in names:
-            close = difflib.get_close_matches(key, names, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ConfigError(
-                f"{key}: unknown field of {type(config).__name__}{hint}; known: {', '.join(names)}"
-            )
-    return dataclasses.replace(config, **overrides)
-
-
-__all__ = ["DIRECTIONS", "N_DIRECTIONS", "Cell", "EnvConfig", "rectangle", "replace_config"]
+__all__ = ["DIRECTIONS", "N_DIRECTIONS", "Cell", "EnvConfig", "rectangle"]
