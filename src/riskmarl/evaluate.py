@@ -34,6 +34,7 @@ from riskmarl.errors import ConfigError
 from riskmarl.nets import AgentMLP, BatchedLinear
 from riskmarl.policy import QPolicy
 from riskmarl.risk import empirical_cvar, greedy_actions
+from riskmarl.validation import check_seed
 
 #: Environment seed of test episode 0; episode b uses TEST_SEED + b.
 TEST_SEED = 1_000_000_000
@@ -157,8 +158,7 @@ class Rollout:
 def _check_episodes_seed(episodes: Any, seed: Any) -> None:
     if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 1:
         raise ConfigError(f"episodes: {episodes!r} is not allowed; allowed: an integer >= 1")
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**62 - episodes:
-        raise ConfigError(f"seed: {seed!r} is not allowed; allowed: an integer in [0, 2^62 - episodes)")
+    check_seed("seed", seed, int(episodes))
 
 
 def rollout(

@@ -59,7 +59,7 @@ from riskmarl.nets import AgentMLP, NetSpec
 from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
 from riskmarl.policy import QPolicy, load_tagged, save_policy
 from riskmarl.risk import quantile_midpoints
-from riskmarl.validation import check_int, replace_config
+from riskmarl.validation import check_int, check_seed, replace_config
 
 CHECKPOINT_FORMAT = "riskmarl-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -127,9 +127,9 @@ class TrainConfig:
         if not isinstance(self.dataset, str):
             raise ConfigError(f"dataset: {self.dataset!r} is not a path")
         check_int("epochs", self.epochs, 1)
-        check_int("seed", self.seed, 0, 2**63 - 1)
+        check_seed("seed", self.seed)
         check_int("eval_episodes", self.eval_episodes, 1)
-        check_int("eval_seed", self.eval_seed, 0, 2**62 - 1 - self.eval_episodes)
+        check_seed("eval_seed", self.eval_seed, self.eval_episodes)
         check_int("threads", self.threads, 0)
         if self.select_by not in ("return_avg", "return_cvar"):
             raise ConfigError(f"select_by: {self.select_by!r} is not allowed; allowed: return_avg, return_cvar")

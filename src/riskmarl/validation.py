@@ -11,6 +11,8 @@ import difflib
 import math
 from typing import Any
 
+import numpy as np
+
 from riskmarl.errors import ConfigError
 
 
@@ -21,6 +23,24 @@ def check_int(name: str, value: Any, minimum: int, maximum: int | None = None) -
         raise ConfigError(f"{name}: {value!r} is not an integer; allowed: {allowed}")
     if value < minimum or (maximum is not None and value > maximum):
         raise ConfigError(f"{name}: {value!r} is out of range; allowed: {allowed}")
+
+
+#: Every seed of riskmarl (environment, collection, training, evaluation) lies in [0, SEED_LIMIT).
+#: Episode ``b`` of a batch reset with seed ``s`` uses ``s + b``, so a seed that starts ``n``
+#: consecutive episodes must leave room for them: ``s + n <= SEED_LIMIT``.
+SEED_LIMIT = 2**62
+
+
+def check_seed(name: str, value: Any, span: int = 1) -> int:
+    """``value`` must be an integer seed with ``0 <= value`` and ``value + span <= SEED_LIMIT``
+    (``span``: how many consecutive seeds it starts); returns it as an ``int``."""
+    high = SEED_LIMIT - max(int(span), 1)
+    allowed = f"an integer in [0, 2^62 - {max(int(span), 1)}]"
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ConfigError(f"{name}: {value!r} is not an integer; allowed: {allowed}")
+    if not 0 <= int(value) <= high:
+        raise ConfigError(f"{name}: {value!r} is out of range; allowed: {allowed}")
+    return int(value)
 
 
 def check_number(

@@ -38,7 +38,7 @@ from riskmarl.data.online_dqn import Experience, OnlineDQNConfig, run_online_dqn
 from riskmarl.envs import EnvConfig, VectorUAVEnv, resolve
 from riskmarl.errors import ConfigError
 from riskmarl.policy import QPolicy, load_policy, save_policy
-from riskmarl.validation import check_int, check_number
+from riskmarl.validation import check_int, check_number, check_seed
 
 Behaviour = Literal["online-dqn", "random", "expert", "medium", "replay"]
 BEHAVIOURS: tuple[str, ...] = get_args(Behaviour)
@@ -185,8 +185,7 @@ def collect_dataset(
     if behaviour not in BEHAVIOURS:
         raise ConfigError(f"behaviour: {behaviour!r} is not known; allowed: {', '.join(BEHAVIOURS)}")
     check_int("episodes", episodes, 1)
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**62:
-        raise ConfigError(f"seed: {seed!r} is out of range; allowed: an integer in [0, 2^62)")
+    check_seed("seed", seed, episodes)
     default_fraction, default_start = DEFAULT_SLICE[behaviour]
     if behaviour == "replay" and (fraction not in (None, 1.0) or start not in (None, 0.0)):
         raise ConfigError(

@@ -37,6 +37,7 @@ from gymnasium.vector import AutoresetMode
 from riskmarl.envs import rng
 from riskmarl.envs.config import DIRECTIONS, N_DIRECTIONS, EnvConfig
 from riskmarl.errors import ActionError, RiskmarlError
+from riskmarl.validation import check_seed
 
 
 def power_table(config: EnvConfig) -> np.ndarray:
@@ -270,9 +271,7 @@ class VectorUAVEnv(gym.vector.VectorEnv):  # type: ignore[misc]
 
 
 def _check_seed_value(seed: Any) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**62:
-        raise RiskmarlError(f"seed: {seed!r} is not an integer in [0, 2^62)")
-    return int(seed)
+    return check_seed("seed", seed)
 
 
 def entropy_seeds(n: int) -> np.ndarray:

@@ -30,7 +30,7 @@ from typing import Any, Literal
 from riskmarl.configs import parse_value
 from riskmarl.envs import EnvConfig, resolve
 from riskmarl.errors import ConfigError
-from riskmarl.validation import check_int, check_number
+from riskmarl.validation import check_int, check_number, check_seed
 
 #: A cell trains an offline algorithm ("train") or evaluates the dataset's behaviour policy
 #: ("behaviour": the online MA-DQN row of Table III).
@@ -65,7 +65,7 @@ class DataParams:
         check_number("fraction", self.fraction, 0.0, 1.0, low_open=True)
         check_number("start", self.start, 0.0, 1.0, high_open=True)
         check_int("episodes", self.episodes, 1)
-        check_int("data_seed", self.data_seed, 0)
+        check_seed("data_seed", self.data_seed, self.episodes)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
