@@ -2,7 +2,8 @@
 ``metrics.csv`` reader and writer, and the clean-up of temporaries that a killed process left.
 
 Atomic write: the content is written to a temporary file in the target's own folder, flushed to
-disk (``fsync``) and renamed over the target (:func:`os.replace`, atomic on POSIX). A reader sees
+disk (``fsync``) where it is asked to be ``durable``, and renamed over the target
+(:func:`os.replace`, atomic on POSIX). A reader sees
 the old file or the new one, never a partial one; a failure (an exception, a full disk, a kill)
 leaves the old file as it was.
 
@@ -50,7 +51,7 @@ def _storage_error(path: Path, exc: OSError) -> StorageError:
     if exc.errno in _FULL_DISK:
         what = "no space left on the device"
     else:
-        what = exc.strerror or str(exc)[:160] or type(exc).__name__
+        what = exc.strerror or " ".join(str(exc).split())[:160] or type(exc).__name__
     return StorageError(f"{path}: could not be written ({what}); its previous version, if any, is intact")
 
 
@@ -80,8 +81,14 @@ def _fsync(path: Path) -> None:
 
 
 @contextmanager
-def atomic_path(path: PathLike) -> Iterator[Path]:
+def atomic_path(path: PathLike, *, durable: bool = False) -> Iterator[Path]:
     """Yield a temporary path to write ``path``'s new content to; on a clean exit it replaces ``path``.
+
+    The rename is atomic, so a killed process leaves the old file or the new one. ``durable``
+    also flushes the content to the disk before the rename (``fsync``), so that the new file
+    survives a power loss or an operating-system crash too: datasets are written so; files that are
+    rewritten every epoch (metrics, checkpoints) are not, since a lost epoch is simply redone on
+    resume and an ``fsync`` per epoch costs more than the epoch's evaluation.
 
     On an exception the temporary is removed and ``path`` is left as it was; an ``OSError`` of a
     full disk (or any other ``OSError`` of the write) becomes a :class:`StorageError`.
@@ -94,7 +101,8 @@ def atomic_path(path: PathLike) -> Iterator[Path]:
         raise _storage_error(path, exc) from None
     try:
         yield tmp
-        _fsync(tmp)
+        if durable:
+            _fsync(tmp)
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
