@@ -50,8 +50,8 @@ def parts(scenario: str) -> None:
         obs = torch.randint(0, 10, (b, s), generator=gen).float()
         actions = torch.randint(0, env_config.n_actions, (b, i), generator=gen)
         rewards = -torch.rand(b, generator=gen) * 20
-        not_done = torch.ones(b)
-        update = _per_call_us(lambda: agents.update(obs, actions, rewards, obs, not_done), 300)
+        dones = torch.zeros(b)
+        update = _per_call_us(lambda: agents.update(obs, actions, rewards, obs, dones), 300)
         act = _per_call_us(lambda: agents.greedy(obs[:1].numpy()), 1000)
         env = VectorUAVEnv(env_config, num_envs=1)
         env.reset(seed=0)
@@ -67,9 +67,11 @@ def parts(scenario: str) -> None:
     print(f"  one gradient step (all {i} agents)  {update:8.1f} us")
     print(f"  one greedy action (batch 1)       {act:8.1f} us")
     print(f"  one environment step (batch 1)    {step:8.1f} us")
+    floor_us = update_flops / (gflops * 1e9) * 1e6
     print(
         f"  floor: {update_flops / 1e6:.1f} MFLOP per gradient step; the target forward alone runs at "
-        f"{gflops:.1f} GFLOP/s here, so the arithmetic needs >= {update_flops / (gflops * 1e9) * 1e6:.0f} us"
+        f"{gflops:.1f} GFLOP/s here, so the arithmetic needs >= {floor_us:.0f} us; "
+        f"the gradient step takes {update / floor_us:.1f}x that"
     )
 
 

@@ -150,12 +150,15 @@ def offline_loss(
     mixing: Mixing,
     cql_alpha: float,
     huber_kappa: float = 1.0,
+    report_penalty: bool = True,
 ) -> LossTerms:
     """The loss of all ten algorithms (eqs. (13)-(15), (17)-(18), (21), (23), (25)-(26)).
 
     ``values [B, I, A, N]``: the online network at ``s``; ``target_next_values [B, I, A, N]``: the
     target network at ``s'`` (no gradient); ``actions [B, I]`` the data's joint action;
     ``rewards [B]`` the team reward; ``dones [B]`` terminals; ``taus [N]`` the quantile midpoints.
+    ``report_penalty``: with ``cql_alpha = 0`` the penalty is still computed for the metrics
+    (``cql_loss``) unless this is False (then ``LossTerms.cql`` is 0).
 
     * ``N = 1``, independent, alpha = 0: MA-DIQN, ``sum_i 1/2 E (r + gamma max Q_hat^i - Q^i)^2``.
     * ``N = 1``, independent, alpha > 0: MA-CIQL, eq. (15) summed over agents.
@@ -177,9 +180,11 @@ def offline_loss(
     td = td_per.sum(dim=1).mean()
     if cql_alpha > 0:
         cql = conservative_penalty(values, actions).sum(dim=1).mean()
-    else:  # still reported; no gradient needed
+    elif report_penalty:  # still reported; no gradient needed
         with torch.no_grad():
             cql = conservative_penalty(values, actions).sum(dim=1).mean()
+    else:  # alpha = 0 and nobody reads it (the online behaviour DQN): skip the log-sum-exp
+        cql = torch.zeros((), dtype=values.dtype)
     total = 0.5 * td + cql_alpha * cql if cql_alpha > 0 else 0.5 * td
     return LossTerms(total=total, td=td.detach(), cql=cql.detach())
 

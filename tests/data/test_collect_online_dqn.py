@@ -13,7 +13,7 @@ from torch import nn
 
 from riskmarl.data import behaviour_policy_path, collect_dataset, load_dataset
 from riskmarl.data.collect import rollout
-from riskmarl.data.online_dqn import FlatAdam, OnlineDQN, OnlineDQNConfig, run_online_dqn
+from riskmarl.data.online_dqn import OnlineDQN, OnlineDQNConfig, run_online_dqn
 from riskmarl.envs import resolve
 from riskmarl.errors import ConfigError
 from riskmarl.policy import load_policy
@@ -37,13 +37,27 @@ def _reference_agent(agents: OnlineDQN, i: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-def test_batched_update_equals_independent_per_agent_dqn() -> None:
-    """One batched step == I separate DQNs, each with its own Adam, clip_grad_norm_ and soft update.
+@pytest.mark.parametrize(
+    ("max_grad_norm", "adam_eps"),
+    [(0.5, 1e-8), (0.0, 1e-3)],  # the clip on (the default eps), the clip off (another eps)
+)
+def test_batched_update_equals_independent_per_agent_dqn(max_grad_norm: float, adam_eps: float) -> None:
+    """Six batched steps == I separate DQNs, each with its own Adam, clip_grad_norm_ and soft update.
 
-    Large lr, a small clip norm and a large tau make every part of the update matter.
+    Large lr, a small clip norm and a large tau make every part of the update matter; about one
+    transition in three is terminal. Tolerance: both sides compute the same float32 sums in other
+    orders (bmm on the stacked agents vs mm per agent, fused vs single-tensor Adam), so they agree
+    to a few float32 ulps, not bit for bit. Measured: parameters (|theta| < 1) within 9e-8 after
+    six steps (float32 spacing is 6e-8 at 0.5), the loss within 2e-7 relative. atol 1e-6 on the
+    parameters (and rtol 1e-6 on the loss) leaves room for other BLAS kernels, while each mistake moves
+    the parameters by 1e-3 or more (measured by breaking the update on purpose: a global instead
+    of a per-agent clip 1e-2, no clip 3e-2, bootstrapping through terminals 5e-2, Adam's default
+    eps instead of 1e-3 4e-2, tau 0.19 instead of 0.2 1e-3).
     """
     env = resolve("paper-2uav")
-    config = OnlineDQNConfig(lr=1e-2, max_grad_norm=0.5, tau=0.2, gamma=0.9, hidden=(32, 16))
+    config = OnlineDQNConfig(
+        lr=1e-2, max_grad_norm=max_grad_norm, adam_eps=adam_eps, tau=0.2, gamma=0.9, hidden=(32, 16)
+    )
     agents = OnlineDQN(env, config, seed=0)
     i_count, b = env.n_uavs, 16
     refs = [_reference_agent(agents, i) for i in range(i_count)]
@@ -51,49 +65,38 @@ def test_batched_update_equals_independent_per_agent_dqn() -> None:
     opts = [torch.optim.Adam(r.parameters(), lr=config.lr, eps=config.adam_eps, foreach=False) for r in refs]
     gen = torch.Generator().manual_seed(1)
     clipped = 0
-    for _ in range(4):
+    for _ in range(6):
         obs = torch.randint(0, 10, (b, env.state_dim), generator=gen).float()
         next_obs = torch.randint(0, 10, (b, env.state_dim), generator=gen).float()
         actions = torch.randint(0, env.n_actions, (b, i_count), generator=gen)
         rewards = -torch.rand(b, generator=gen) * 30
-        not_done = (torch.rand(b, generator=gen) > 0.3).float()
-        agents.update(obs, actions, rewards, next_obs, not_done)
+        dones = (torch.rand(b, generator=gen) < 0.3).float()
+        loss = agents.update(obs, actions, rewards, next_obs, dones)
+        ref_loss = torch.zeros(())
         for i in range(i_count):
             with torch.no_grad():
-                y = rewards + config.gamma * not_done * targets[i](next_obs).max(dim=1).values  # [B]
+                y = rewards + config.gamma * (1 - dones) * targets[i](next_obs).max(dim=1).values  # [B]
             q = refs[i](obs).gather(1, actions[:, i : i + 1])[:, 0]  # [B]
-            loss = 0.5 * ((q - y) ** 2).mean()  # eq. (13)
+            loss_i = 0.5 * ((y - q) ** 2).mean()  # eq. (13)
+            ref_loss += loss_i.detach()
             opts[i].zero_grad()
-            loss.backward()
-            norm = nn.utils.clip_grad_norm_(refs[i].parameters(), config.max_grad_norm)
-            clipped += int(norm > config.max_grad_norm)
+            loss_i.backward()
+            if max_grad_norm > 0:
+                norm = nn.utils.clip_grad_norm_(refs[i].parameters(), max_grad_norm)
+                clipped += int(norm > max_grad_norm)
             opts[i].step()
             with torch.no_grad():
                 for pt, p in zip(targets[i].parameters(), refs[i].parameters(), strict=True):
-                    pt.mul_(1 - config.tau).add_(config.tau * p)
-    assert clipped > 0  # the clip was exercised
-    probe = torch.randint(0, 10, (64, env.state_dim), generator=gen).float()
-    with torch.no_grad():
-        online = agents.net(probe)[..., 0]  # [B, I, A]
-        target = agents.target(probe)[..., 0]
-        for i in range(i_count):
-            torch.testing.assert_close(online[:, i], refs[i](probe), rtol=1e-4, atol=1e-4)
-            torch.testing.assert_close(target[:, i], targets[i](probe), rtol=1e-4, atol=1e-4)
-
-
-def test_flat_adam_matches_torch_adam() -> None:
-    gen = torch.Generator().manual_seed(0)
-    p_ref = nn.Parameter(torch.randn(3, 50, generator=gen))
-    p_flat = p_ref.detach().clone()
-    ref = torch.optim.Adam([p_ref], lr=1e-2, eps=1e-8, foreach=False)
-    flat = FlatAdam(p_flat, lr=1e-2, eps=1e-8)
-    for _ in range(6):
-        grad = torch.randn(3, 50, generator=gen)
-        grad[0, :10] = 0.0  # zero moments too
-        p_ref.grad = grad.clone()
-        ref.step()
-        flat.step(grad)
-    torch.testing.assert_close(p_flat, p_ref.detach(), rtol=1e-6, atol=1e-7)
+                    pt.mul_(1 - config.tau).add_(config.tau * p)  # theta_target <- (1 - tau) theta_target + tau theta
+        torch.testing.assert_close(loss, ref_loss, rtol=1e-6, atol=0)  # the returned sum_i L_i
+    if max_grad_norm > 0:
+        assert clipped > 0  # the clip was exercised
+    for net, ref_nets in ((agents.net, refs), (agents.target, targets)):
+        for k, block in enumerate([*net.hidden, net.head]):
+            for i in range(i_count):
+                linear = ref_nets[i][2 * k]
+                torch.testing.assert_close(block.weight.detach()[i], linear.weight.detach().T, rtol=0, atol=1e-6)
+                torch.testing.assert_close(block.bias.detach()[i, 0], linear.bias.detach(), rtol=0, atol=1e-6)
 
 
 def test_epsilon_schedule_and_config_validation() -> None:
@@ -162,11 +165,11 @@ def test_online_dqn_learns(tmp_path: Path) -> None:
     test-return units (episode sum of test_reward / 1000). Why this margin: a random policy
     returns about -1.18 here, with episodes spread by ~0.1, so the mean of 100 random episodes is
     known to ~0.01 and the mean of 20 DQN episodes to ~0.03; 0.1 is over 3 standard errors of
-    their difference and about 10 % of the random return. Measured (last 20 vs random, seeds
-    0 / 1 / 2): -1.04 vs -1.18, -0.91 vs -1.19, -0.93 vs -1.18, i.e. margins 0.13 / 0.28 / 0.25.
-    The DQN's best 20-episode stretch (about -0.8, around episode 200) is better than its last
-    one: the published hyperparameters drift late in the run, one reason the paper's datasets are
-    cut from the middle of the experience.
+    their difference and about 10 % of the random return. Measured (last 20 episodes of seeds
+    0 / 1 / 2 vs the random baseline of this test, -1.18): -0.93 / -0.94 / -0.97, i.e. margins
+    0.25 / 0.24 / 0.21. The DQN's best 20-episode stretch (-0.79 / -0.76 / -0.71, from episodes
+    179 / 206 / 252) is better than its last one: the published hyperparameters drift late in the
+    run, one reason the paper's datasets are cut from the middle of the experience.
     """
     env = resolve("paper-2uav")
     returns: list[float] = []

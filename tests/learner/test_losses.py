@@ -38,8 +38,7 @@ def test_quantile_huber_worked_example_where_tau_indexing_matters() -> None:
     # j = 0: u = +0.5 twice, weight |0.25 - 0| = 0.25, huber 0.125 -> 2 * 0.03125
     # j = 1: u = -0.5 twice, weight |0.75 - 1| = 0.25, huber 0.125 -> 2 * 0.03125; mean over 4 pairs
     assert quantile_huber_loss(pred, target, taus).item() == pytest.approx(0.03125)
-    # The published code's target-indexed weights would give (0.125 * (0.25 + 0.75) * 2) / 4 = 0.0625.
-    assert quantile_huber_loss(pred, target, taus).item() != pytest.approx(0.0625)
+    # (The published code's target-indexed weights would give (0.125 * (0.25 + 0.75) * 2) / 4 = 0.0625.)
 
 
 def test_quantile_huber_gradient_is_per_predicted_quantile() -> None:
@@ -81,7 +80,6 @@ def test_quantile_huber_matches_explicit_double_loop() -> None:
 def test_taus_for_xi_one_and_cvar_level() -> None:
     assert torch.allclose(quantile_midpoints(8, 1.0), torch.arange(1, 16, 2) / 16.0)
     assert torch.allclose(quantile_midpoints(8, 0.15), 0.15 * torch.arange(1, 16, 2) / 16.0)
-    assert quantile_midpoints(8, 0.15)[-1].item() == pytest.approx(0.140625)
     assert quantile_midpoints(1).tolist() == [0.5]
 
 
@@ -119,7 +117,6 @@ def test_centralised_target_counts_reward_once() -> None:
     target = td_target(T([1.0]), mix(next_per_agent, "vdn"), T([0.0]), gamma=0.5)
     assert target.shape == (1, 1, 1)
     assert target.item() == pytest.approx(5.5)
-    assert target.item() != pytest.approx(3 * 1.0 + 0.5 * 9)
     # independent: each agent gets r + gamma * own value
     ind = td_target(T([1.0]), mix(next_per_agent, "independent"), T([0.0]), gamma=0.5)
     assert ind.flatten().tolist() == pytest.approx([2.0, 2.5, 3.0])
@@ -226,3 +223,20 @@ def test_offline_loss_asserts_shapes() -> None:
             values, torch.zeros(4, 2, 3, 2), torch.zeros(4, 2, dtype=torch.int64), torch.zeros(4), torch.zeros(4),
             taus=quantile_midpoints(3), gamma=0.9, mixing="vdn", cql_alpha=1.0,
         )
+
+
+def test_penalty_is_skipped_only_when_asked_and_alpha_is_zero() -> None:
+    """alpha = 0 still reports the penalty by default; report_penalty=False gives 0 and the same total."""
+    torch.manual_seed(0)
+    values = torch.randn(4, 2, 3, 1, requires_grad=True)
+    target = torch.randn(4, 2, 3, 1)
+    actions = torch.tensor([[0, 1], [2, 0], [1, 1], [0, 2]])
+    rewards, dones = torch.randn(4), torch.zeros(4)
+    kw = {"taus": torch.tensor([0.5]), "gamma": 0.9, "mixing": "independent"}
+    full = offline_loss(values, target, actions, rewards, dones, cql_alpha=0.0, **kw)  # type: ignore[arg-type]
+    skip = offline_loss(values, target, actions, rewards, dones, cql_alpha=0.0, report_penalty=False, **kw)  # type: ignore[arg-type]
+    want = conservative_penalty(values, actions).sum(dim=1).mean()
+    assert torch.allclose(full.cql, want) and float(want.detach()) > 0
+    assert float(skip.cql) == 0.0 and torch.equal(skip.total, full.total)
+    with_alpha = offline_loss(values, target, actions, rewards, dones, cql_alpha=1.0, report_penalty=False, **kw)  # type: ignore[arg-type]
+    assert torch.allclose(with_alpha.cql, want)  # alpha > 0: the penalty is part of the loss

@@ -1,18 +1,23 @@
 """The paper's behaviour policy: online independent DQN, one Q-network per UAV (Sec. VI-B).
 
 Each UAV ``i`` has its own Q-network ``Q_i(s, a^i)`` on the full state ``s``; all of them live in
-one :class:`riskmarl.nets.AgentMLP`, so acting is one forward pass and learning is one forward and
-one backward pass per environment step for every UAV together (the agents are a tensor
-dimension). The update of agent ``i`` minimises the DQN (Bellman) loss of eq. (13),
+one :class:`riskmarl.nets.AgentMLP` (one quantile, ``N = 1``), so acting is one forward pass and
+learning is one forward and one backward pass per environment step for every UAV together (the
+agents are a tensor dimension). The update of agent ``i`` minimises the DQN (Bellman) loss of
+eq. (13),
 
     L_i = 0.5 * mean_b ( r_b + gamma (1 - d_b) max_a' Q_i^target(s'_b, a') - Q_i(s_b, a^i_b) )^2,
 
 with the **team** reward ``r`` and agent ``i``'s own maximum over its next actions (independent
-DQN: no agent sees the others' values). The sum ``sum_i L_i`` is back-propagated once (by hand,
-see :meth:`OnlineDQN.update`); because the agents' parameters are disjoint, agent ``i``'s
-gradient is exactly that of ``L_i``. Adam is element-wise, so one optimiser over the stacked
-parameters is the same as one per agent, and the gradient norm is clipped **per agent** (each
-agent's own norm, as with one optimiser per network).
+DQN: no agent sees the others' values). The loss is the project's one loss,
+:func:`riskmarl.losses.offline_loss` with ``N = 1``, independent mixing and no conservative term,
+whose total is exactly ``sum_i L_i``; it is back-propagated once by autograd. Because the agents'
+parameters are disjoint (every parameter is stacked over agents in dimension 0), agent ``i``'s
+gradient is exactly that of ``L_i``. Adam (:func:`riskmarl.optim.make_adam`, ``torch.optim.Adam``)
+is element-wise, so one optimiser over the stacked parameters is the same as one per agent, and
+the gradient norm is clipped **per agent** (:func:`riskmarl.optim.clip_grad_norm_per_agent_`: each
+agent's own norm, as ``clip_grad_norm_`` on its own network). The same pieces serve the offline
+learner (:class:`riskmarl.learner.OfflineLearner`).
 
 All agents are trained on the same minibatch indices at each step (one sample of ``batch_size``
 joint transitions serves every agent). One replay buffer per agent would draw independent indices
@@ -32,7 +37,6 @@ on the same machine and PyTorch build.
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -42,7 +46,10 @@ import torch
 
 from riskmarl.envs import EnvConfig, VectorUAVEnv
 from riskmarl.errors import ConfigError
+from riskmarl.losses import offline_loss
 from riskmarl.nets import AgentMLP, NetSpec
+from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
+from riskmarl.risk import quantile_midpoints
 from riskmarl.validation import check_int, check_number
 
 
@@ -170,160 +177,76 @@ FLOAT_INFOS: tuple[str, ...] = ("mean_aoi", "sum_power", "sum_power_w", "penalty
 
 
 class OnlineDQN:
-    """I independent DQN agents in one batched network, with their optimiser and target network.
+    """I independent DQN agents in one batched network, with their Adam optimiser and target network.
 
-    For speed, the parameters of each network live in one flat ``[I, P]`` tensor (agent-major):
-    the module's parameters are views into it, and the gradient is one flat ``[I, P]`` tensor
-    with the same layout. The backward pass of eq. (13) is written out (:meth:`update`), so Adam
-    (:class:`FlatAdam`), the per-agent gradient clip and the soft target update are a handful of
-    tensor operations per step, with no autograd graph.
+    :meth:`update` is one gradient step of eq. (13) for every agent, the same steps as
+    :meth:`riskmarl.learner.OfflineLearner.update` (loss, backward, per-agent clip, Adam, soft
+    target update).
     """
 
     def __init__(self, env_config: EnvConfig, config: OnlineDQNConfig, seed: int) -> None:
         self.env_config = env_config
         self.config = config
         self.spec = NetSpec(env_config.n_uavs, env_config.state_dim, env_config.n_actions, 1, config.hidden)
-        with torch.random.fork_rng(devices=[]):
+        with torch.random.fork_rng(devices=[]):  # seeded initialisation without touching the global RNG
             torch.manual_seed(seed)
             self.net = AgentMLP(self.spec)
         self.target = copy.deepcopy(self.net).requires_grad_(False)
-        self.net.requires_grad_(False)  # gradients are computed by hand
-        self.flat, self.flat_grad, grads = _flatten_parameters(self.net)  # [I, P] each
-        self.target_flat, _, _ = _flatten_parameters(self.target)  # [I, P]
-        layers = [*self.net.hidden, self.net.head]
-        # (weight [I, in, out], bias [I, 1, out], their gradient views) per layer, input first.
-        self._layers = [(layer.weight, layer.bias, grads[2 * k], grads[2 * k + 1]) for k, layer in enumerate(layers)]
-        self._target_layers = [(layer.weight, layer.bias) for layer in [*self.target.hidden, self.target.head]]
-        self.adam = FlatAdam(self.flat, lr=config.lr, eps=config.adam_eps)
+        self.params = list(self.net.parameters())
+        self.target_params = list(self.target.parameters())
+        self.optimizer = make_adam(self.params, config.lr, config.adam_eps)
+        self.taus = quantile_midpoints(1)  # [1]
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def greedy(self, obs: np.ndarray) -> np.ndarray:
         """``obs [B, S] -> actions [B, I]``: argmax of each agent's Q-values."""
         values = self.net(torch.from_numpy(obs))  # [B, I, A, 1]
         return values[..., 0].argmax(dim=-1).numpy()
 
-    @torch.no_grad()
     def update(
         self,
         obs: torch.Tensor,  # [B, S]
         actions: torch.Tensor,  # [B, I] int64
-        rewards: torch.Tensor,  # [B]
+        rewards: torch.Tensor,  # [B] team reward
         next_obs: torch.Tensor,  # [B, S]
-        not_done: torch.Tensor,  # [B] float32, 1 - termination
+        dones: torch.Tensor,  # [B] float32, 1 = terminal (no bootstrapping)
     ) -> torch.Tensor:
-        """One gradient step of every agent on the DQN loss, eq. (13); returns sum_i L_i (0-d).
+        """One gradient step of every agent on the DQN loss, eq. (13), then the soft target update.
 
-        With ``delta_ib = Q_i(s_b, a^i_b) - y_ib`` and ``y_ib = r_b + gamma (1 - d_b) max_a'
-        Q_i^target(s'_b, a')``, ``L_i = 0.5 mean_b delta_ib^2``, so ``dL_i / dQ_i(s_b, a) =
-        delta_ib / B`` at ``a = a^i_b`` and 0 elsewhere; that is back-propagated through the ReLU
-        MLP by hand (``dW = h^T g``, ``db = sum_b g``, ``g <- (g W^T) * [h > 0]``). A test checks
-        the result against autograd on I separate networks.
+        Returns ``sum_i L_i`` (a 0-d tensor without gradient; reading it is left to the caller, so
+        that the hot loop never waits on it).
         """
         cfg = self.config
-        n_agents, batch = self.spec.n_agents, obs.shape[0]
-        # Target: the same MLP with the target weights, in the [I, B, ...] layout of the layers.
-        x = next_obs.unsqueeze(0).expand(n_agents, batch, next_obs.shape[1])  # [I, B, S]
-        for weight, bias in self._target_layers[:-1]:
-            x = torch.baddbmm(bias, x, weight).relu_()  # [I, B, H]
-        weight, bias = self._target_layers[-1]
-        next_max = torch.baddbmm(bias, x, weight).amax(dim=-1)  # [I, B]
-        td_target = torch.addcmul(rewards, not_done, next_max, value=cfg.gamma)  # [I, B]
-        # Forward, keeping each layer's input.
-        x = obs.unsqueeze(0).expand(n_agents, batch, obs.shape[1])  # [I, B, S]
-        inputs = [x]
-        for weight, bias, _, _ in self._layers[:-1]:
-            x = torch.baddbmm(bias, x, weight).relu_()  # [I, B, H]
-            inputs.append(x)
-        weight, bias, _, _ = self._layers[-1]
-        q_all = torch.baddbmm(bias, x, weight)  # [I, B, A]
-        taken = actions.T.unsqueeze(-1)  # [I, B, 1]
-        delta = q_all.gather(2, taken)[..., 0] - td_target  # [I, B]
-        loss = 0.5 * delta.pow(2).mean(dim=1).sum()  # sum over agents of L_i
-        # Backward: the gradient of sum_i L_i with respect to every layer, into flat_grad's views.
-        grad_out = torch.zeros_like(q_all).scatter_(2, taken, (delta / batch).unsqueeze(-1))  # [I, B, A]
-        for k in range(len(self._layers) - 1, -1, -1):
-            weight, _, weight_grad, bias_grad = self._layers[k]
-            inp = inputs[k]
-            torch.bmm(inp.transpose(1, 2), grad_out, out=weight_grad)  # [I, in, out]
-            torch.sum(grad_out, dim=1, keepdim=True, out=bias_grad)  # [I, 1, out]
-            if k > 0:
-                grad_out = torch.bmm(grad_out, weight.transpose(1, 2)).mul_(inp > 0)  # [I, B, in]
+        values = self.net(obs)  # [B, I, A, 1]
+        with torch.no_grad():
+            target_next = self.target(next_obs)  # [B, I, A, 1]
+        terms = offline_loss(
+            values,
+            target_next,
+            actions,
+            rewards,
+            dones,
+            taus=self.taus,
+            gamma=cfg.gamma,
+            mixing="independent",
+            cql_alpha=0.0,
+            report_penalty=False,
+        )
+        self.optimizer.zero_grad(set_to_none=True)
+        terms.total.backward()
         if cfg.max_grad_norm > 0:
-            # Each agent's own gradient norm, clipped as clip_grad_norm_ would on its network.
-            norms = torch.linalg.vector_norm(self.flat_grad, dim=1)  # [I]
-            coef = (cfg.max_grad_norm / (norms + 1e-6)).clamp_(max=1.0)  # [I]
-            self.flat_grad.mul_(coef[:, None])
-        self.adam.step(self.flat_grad)
-        # theta_target <- theta_target + tau (theta - theta_target)
-        self.target_flat.lerp_(self.flat, cfg.tau)
-        return loss
+            clip_grad_norm_per_agent_(self.params, cfg.max_grad_norm)
+        self.optimizer.step()
+        with torch.no_grad():  # theta_target <- theta_target + tau (theta - theta_target)
+            torch._foreach_lerp_(self.target_params, self.params, cfg.tau)  # type: ignore[arg-type]
+        return terms.total.detach()
 
     def policy_net(self) -> AgentMLP:
-        """A standalone copy of the online network (contiguous tensors, for a policy file)."""
+        """A standalone copy of the online network (for a policy file)."""
         with torch.random.fork_rng(devices=[]):  # its initial values are overwritten: leave the RNG alone
             net = AgentMLP(self.spec)
         net.load_state_dict({k: v.detach().clone() for k, v in self.net.state_dict().items()})
         return net
-
-
-class FlatAdam:
-    """Adam (Kingma & Ba; PyTorch's ``torch.optim.Adam`` without weight decay) on one flat tensor.
-
-    The same arithmetic as PyTorch's single-tensor implementation, written out because
-    ``Optimizer.step``'s Python overhead is as large as the update itself at this size:
-
-        m <- beta1 m + (1 - beta1) g,   v <- beta2 v + (1 - beta2) g^2,
-        theta <- theta - lr / (1 - beta1^t) * m / (sqrt(v) / sqrt(1 - beta2^t) + eps).
-    """
-
-    def __init__(
-        self, param: torch.Tensor, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8
-    ) -> None:
-        self.param = param
-        self.lr, self.betas, self.eps = lr, betas, eps
-        self.exp_avg = torch.zeros_like(param)
-        self.exp_avg_sq = torch.zeros_like(param)
-        self._denom = torch.empty_like(param)
-        # numpy views of the same memory: torch's CPU sqrt is ~10x slower on exact zeros (which
-        # the moments of never-active units are); IEEE sqrt is correctly rounded in both.
-        self._exp_avg_sq_np = self.exp_avg_sq.numpy()
-        self._denom_np = self._denom.numpy()
-        self.steps = 0
-
-    @torch.no_grad()
-    def step(self, grad: torch.Tensor) -> None:
-        beta1, beta2 = self.betas
-        self.steps += 1
-        bias_correction1 = 1.0 - beta1**self.steps
-        bias_correction2_sqrt = math.sqrt(1.0 - beta2**self.steps)
-        self.exp_avg.lerp_(grad, 1.0 - beta1)
-        self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1.0 - beta2)
-        np.sqrt(self._exp_avg_sq_np, out=self._denom_np)
-        self._denom.div_(bias_correction2_sqrt).add_(self.eps)
-        self.param.addcdiv_(self.exp_avg, self._denom, value=-self.lr / bias_correction1)
-
-
-def _flatten_parameters(module: torch.nn.Module) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
-    """Move a batched module's parameters (each ``[I, ...]``) into one flat ``[I, P]`` tensor.
-
-    The parameters become views of the flat tensor (same values). Returns the flat tensor, a
-    zero flat gradient of the same layout, and the gradient's views shaped like each parameter.
-    """
-    params = list(module.parameters())
-    n_agents = params[0].shape[0]
-    sizes = [p[0].numel() for p in params]
-    flat = torch.zeros(n_agents, sum(sizes))  # [I, P]
-    grad = torch.zeros_like(flat)  # [I, P]
-    grad_views = []
-    offset = 0
-    for param, size in zip(params, sizes, strict=True):
-        assert param.shape[0] == n_agents, param.shape
-        block = slice(offset, offset + size)
-        flat[:, block] = param.detach().reshape(n_agents, size)
-        param.data = flat[:, block].view(param.shape)
-        grad_views.append(grad[:, block].view(param.shape))
-        offset += size
-    return flat, grad, grad_views
 
 
 def run_online_dqn(
@@ -363,7 +286,11 @@ def _train(agents: OnlineDQN, episodes: int, seed: int, on_episode: Callable[[in
     rng = np.random.default_rng(seed)
     n_agents, n_actions, batch_size = env_config.n_uavs, env_config.n_actions, config.batch_size
     first_update = max(config.learning_starts, batch_size)
-    not_terminal = np.ones(n_steps, np.float32)  # [T] 1 - termination, for the TD targets
+    dones = np.zeros(n_steps, np.float32)  # [T] 1 = termination, for the TD targets
+    # Torch views of the log (same memory, filled as the run goes) and the minibatch, gathered
+    # into preallocated tensors at every step.
+    sources = [torch.from_numpy(a) for a in (log.observations, log.actions, log.rewards, log.next_observations, dones)]
+    batch = [torch.empty((batch_size, *src.shape[1:]), dtype=src.dtype) for src in sources]
     obs, _ = env.reset(seed=seed)  # [1, S]
     episode_return = 0.0
     episode = 0
@@ -375,19 +302,15 @@ def _train(agents: OnlineDQN, episodes: int, seed: int, on_episode: Callable[[in
         actions = random_actions if explore.all() else np.where(explore, random_actions, agents.greedy(obs)[0])
         next_obs, reward, term, trunc, info = env.step(actions[None, :])
         log.record(slice(t, t + 1), obs, actions[None, :], reward, term, trunc, info)
-        not_terminal[t] = 0.0 if term[0] else 1.0
+        dones[t] = 1.0 if term[0] else 0.0
         obs = next_obs
         episode_return += float(info["test_reward"][0])
         # -- learn: one gradient step for every agent, on the last buffer_size transitions ------
         if t + 1 >= first_update:
-            idx = rng.integers(max(0, t + 1 - config.buffer_size), t + 1, batch_size)  # [B], all agents
-            agents.update(
-                torch.from_numpy(log.observations[idx]),
-                torch.from_numpy(log.actions[idx]),
-                torch.from_numpy(log.rewards[idx]),
-                torch.from_numpy(log.next_observations[idx]),
-                torch.from_numpy(not_terminal[idx]),
-            )
+            idx = torch.from_numpy(rng.integers(max(0, t + 1 - config.buffer_size), t + 1, batch_size))  # [B]
+            for src, out in zip(sources, batch, strict=True):
+                torch.index_select(src, 0, idx, out=out)
+            agents.update(*batch)
         if term[0] or trunc[0]:
             if on_episode is not None:
                 on_episode(episode, episode_return)
