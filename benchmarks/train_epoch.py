@@ -6,8 +6,9 @@ batch). Printed per algorithm (default ``ma-ccqr-cvar`` and ``ma-ciql``):
 
 * ``train``: the gradient steps of one epoch (median of ``--repeats`` epochs);
 * ``eval``: the 100-episode evaluation;
-* ``io``: writing the checkpoint and the metrics file, from a short end-to-end ``train()`` run
-  (its wall time per epoch minus the two phases above);
+* ``io``: writing the checkpoints and the metrics file, from a short end-to-end ``train()`` run
+  (its wall time per epoch minus the two phases above; so it also holds the run's one-off work,
+  spread over its epochs: the dataset's validation, the initial loss, ``config.json``, ``policy.pt``);
 * the floor: the MLPs' FLOPs of the phase divided by this machine's measured batched-matmul rate
   (forward F per sample; training costs F (online forward) + 2 F (backward) + F (target forward)
   per transition; evaluation uses the greedy actor's folded head).
@@ -83,7 +84,7 @@ def main() -> None:
         workdir = Path(tmp)
         data = get_dataset(args.dataset, workdir)
         env = data.env_config
-        trans = transitions_from(data, env)
+        trans = transitions_from(data)
         rows = len(trans)
         rate = matmul_rate(env.n_uavs, 128, 256)
         print(f"dataset: {rows} transitions, {env.n_uavs} UAVs, state {env.state_dim}, {env.n_actions} actions")

@@ -46,7 +46,9 @@ class LearnerConfig:
     the sum of the agents' values or quantiles (value decomposition, eqs. (20), (24))."""
 
     lr: float = 1e-4
-    """Adam learning rate (> 0)."""
+    """Adam learning rate in (0, 1]. Adam moves every weight by about lr per step, so larger rates
+    only diverge; a run whose loss exceeds 1000 times its initial loss warns
+    (:class:`riskmarl.learner.DivergenceWarning`)."""
 
     gamma: float = 0.99
     """Discount factor gamma in [0, 1)."""
@@ -82,7 +84,7 @@ class LearnerConfig:
         check_number("cql_alpha", self.cql_alpha, 0.0)
         if self.mixing not in MIXINGS:
             raise ConfigError(f"mixing: {self.mixing!r} is not allowed; allowed: {', '.join(MIXINGS)}")
-        check_number("lr", self.lr, 0.0, low_open=True)
+        check_number("lr", self.lr, 0.0, 1.0, low_open=True)
         check_number("gamma", self.gamma, 0.0, 1.0, high_open=True)
         check_int("batch_size", self.batch_size, 1)
         check_number("target_tau", self.target_tau, 0.0, 1.0, low_open=True)

@@ -10,7 +10,8 @@ import pytest
 
 from riskmarl.algos import ALGORITHMS
 from riskmarl.cli import main
-from riskmarl.learner import read_metrics_csv, train, train_config
+from riskmarl.io import read_metrics_csv
+from riskmarl.learner import train, train_config
 
 
 def test_algos_lists_all_ten_with_full_configs(capsys: pytest.CaptureFixture[str]) -> None:
@@ -31,6 +32,7 @@ def test_algos_lists_all_ten_with_full_configs(capsys: pytest.CaptureFixture[str
         (["--algo", "ma-ccqr-cvr"], "did you mean 'ma-ccqr-cvar'"),
         (["--algo", "ma-ciql", "--epochs", "0"], "epochs: 0 is out of range"),
         (["--algo", "ma-ciql", "--lr", "-0.001"], "lr: -0.001 is out of range"),
+        (["--algo", "ma-ciql", "--lr", "2"], "lr: 2.0 is out of range; allowed: a number in (0, 1]"),
         (["--algo", "ma-ciqr-cvar", "--risk-level", "0"], "risk_level: 0.0 is out of range; allowed: a number in (0"),
         (["--algo", "ma-ciqr-cvar", "--risk-level", "1.2"], "risk_level: 1.2 is out of range"),
         (["--algo", "ma-ciqr", "--mixing", "vdn", "--cql-alpha", "-1"], "cql_alpha: -1.0 is out of range"),

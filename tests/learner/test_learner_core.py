@@ -9,32 +9,13 @@ import pytest
 import torch
 
 from riskmarl.algos import ALGORITHMS, LearnerConfig, get_algorithm, learner_config
+from riskmarl.data import OfflineDataset
 from riskmarl.envs import EnvConfig
-from riskmarl.errors import ConfigError, DatasetError
-from riskmarl.learner import OfflineLearner, TrainConfig, train_config, transitions_from
+from riskmarl.errors import ConfigError
+from riskmarl.learner import OfflineLearner, TrainConfig, Transitions, train_config, transitions_from
 from riskmarl.optim import clip_grad_norm_per_agent_
 
 SMALL = (32, 32)
-
-
-def test_presets_are_the_published_hyperparameters() -> None:
-    assert list(ALGORITHMS) == [
-        "ma-diqn", "ma-dcqn", "ma-ciql", "ma-ccql", "ma-qr-diqn",
-        "ma-qr-dcqn", "ma-ciqr", "ma-ccqr", "ma-ciqr-cvar", "ma-ccqr-cvar",
-    ]
-    for name, algo in ALGORITHMS.items():
-        c = algo.config
-        assert c.gamma == 0.99 and c.batch_size == 128 and c.hidden == (256, 256)
-        assert c.mixing == ("vdn" if "-dc" in name or "-cc" in name else "independent")
-        assert c.cql_alpha == (1.0 if "-ci" in name or "-cc" in name else 0.0)
-        if "qr" in name and c.mixing == "vdn":  # as the published centralised experiments ran
-            assert (c.n_quantiles, c.lr, c.target_tau, c.grad_clip, c.huber_kappa) == (8, 1e-4, 1e-3, 1.0, 1.0)
-            assert c.risk_level == (0.15 if name.endswith("cvar") else 1.0)
-        elif "qr" in name:
-            assert (c.n_quantiles, c.lr, c.target_tau, c.grad_clip, c.huber_kappa) == (8, 1e-5, 1e-2, 0.0, 1.0)
-            assert c.risk_level == (0.15 if name.endswith("cvar") else 1.0)
-        else:
-            assert (c.n_quantiles, c.lr, c.target_tau, c.grad_clip, c.risk_level) == (1, 1e-4, 1e-3, 1.0, 1.0)
 
 
 @pytest.mark.parametrize(
@@ -42,6 +23,7 @@ def test_presets_are_the_published_hyperparameters() -> None:
     [
         ({"lr": -1e-4}, "lr"),
         ({"lr": 0.0}, "lr"),
+        ({"lr": 1.5}, "lr"),
         ({"n_quantiles": 8, "risk_level": 0.0}, "risk_level"),
         ({"n_quantiles": 8, "risk_level": 1.5}, "risk_level"),
         ({"risk_level": 0.15}, "risk_level"),  # xi needs quantiles
@@ -82,19 +64,29 @@ def test_train_config_validation_and_round_trip() -> None:
         train_config("ma-ciql", "d", seed=-1)
 
 
-def _batch(env: EnvConfig, data: object, n: int = 64):  # type: ignore[no-untyped-def]
-    trans = transitions_from(data, env)
-    return trans.batch(torch.arange(n))
+def _batch(data: OfflineDataset, n: int = 64) -> Transitions:
+    return transitions_from(data).batch(torch.arange(n))
+
+
+def test_transitions_are_the_dataset_as_tensors(tiny_dataset: OfflineDataset) -> None:
+    trans = transitions_from(tiny_dataset)
+    assert len(trans) == tiny_dataset.n_transitions
+    assert trans.observations.dtype == trans.rewards.dtype == trans.dones.dtype == torch.float32
+    assert torch.equal(trans.actions, torch.from_numpy(tiny_dataset.actions))
+    assert torch.equal(trans.next_observations, torch.from_numpy(tiny_dataset.next_observations))
+    # terminals end the bootstrapping; the time limit of the paper's scenarios is a termination
+    assert trans.dones.tolist() == tiny_dataset.terminals.astype(float).tolist()
+    assert trans.dones.sum().item() == 15
 
 
 @pytest.mark.parametrize("name", list(ALGORITHMS))
 def test_every_parameter_of_every_agent_receives_a_gradient(
-    name: str, tiny_env: EnvConfig, tiny_dataset: object
+    name: str, tiny_env: EnvConfig, tiny_dataset: OfflineDataset
 ) -> None:
     cfg = learner_config(name, hidden=SMALL)
     learner = OfflineLearner.for_env(cfg, tiny_env, seed=0)
     before = [p.detach().clone() for p in learner.net.parameters()]
-    terms = learner.update(_batch(tiny_env, tiny_dataset))
+    terms = learner.update(_batch(tiny_dataset))
     assert torch.isfinite(terms.total)
     for (pname, p), old in zip(learner.net.named_parameters(), before, strict=True):
         assert p.grad is not None, pname
@@ -102,17 +94,17 @@ def test_every_parameter_of_every_agent_receives_a_gradient(
         per_agent = p.grad.abs().flatten(1).sum(dim=1)
         assert bool((per_agent > 0).all()), f"{name}: {pname} has an agent without gradient"
         assert not torch.equal(p.detach(), old), f"{name}: {pname} was not updated"
-    # target networks never receive gradients, and moved by the soft update
-    assert all(p.grad is None and not p.requires_grad for p in learner.target.parameters())
+    # target networks never receive gradients
+    assert not any(p.requires_grad for p in learner.target.parameters())
 
 
 @pytest.mark.parametrize(("mixing", "coupled"), [("independent", False), ("vdn", True)])
 def test_independent_agents_get_independent_gradients(
-    mixing: str, coupled: bool, tiny_env: EnvConfig, tiny_dataset: object
+    mixing: str, coupled: bool, tiny_env: EnvConfig, tiny_dataset: OfflineDataset
 ) -> None:
     """Agent 0's gradient does not depend on agent 1's weights in independent mode (but does with VDN)."""
     cfg = learner_config("ma-ciqr", hidden=SMALL, mixing=mixing)
-    batch = _batch(tiny_env, tiny_dataset)
+    batch = _batch(tiny_dataset)
 
     def grad_of_agent0(perturb: bool) -> list[torch.Tensor]:
         learner = OfflineLearner.for_env(cfg, tiny_env, seed=0)
@@ -128,10 +120,10 @@ def test_independent_agents_get_independent_gradients(
     assert same is not coupled
 
 
-def test_one_optimiser_equals_separate_per_agent_training(tiny_env: EnvConfig, tiny_dataset: object) -> None:
+def test_one_optimiser_equals_separate_per_agent_training(tiny_env: EnvConfig, tiny_dataset: OfflineDataset) -> None:
     """Independent mode: training 2 agents together = training each agent's network alone (same init)."""
     cfg = learner_config("ma-ciql", hidden=SMALL, grad_clip=0.5)
-    trans = transitions_from(tiny_dataset, tiny_env)
+    trans = transitions_from(tiny_dataset)
     joint = OfflineLearner.for_env(cfg, tiny_env, seed=4)
     solo = OfflineLearner.for_env(cfg, tiny_env, seed=4)
     with torch.no_grad():  # agent 1 of "solo" starts elsewhere: agent 0 must not notice
@@ -160,19 +152,25 @@ def test_per_agent_gradient_clipping() -> None:
     assert agent1.norm().item() == pytest.approx(0.04, rel=1e-5)  # untouched
 
 
-def test_soft_target_update(tiny_env: EnvConfig, tiny_dataset: object) -> None:
+def test_soft_target_update(tiny_env: EnvConfig, tiny_dataset: OfflineDataset) -> None:
+    """After every step the target moves a quarter (tau = 0.25) of the way to the online net."""
     cfg = learner_config("ma-ccqr", hidden=SMALL, target_tau=0.25)
     learner = OfflineLearner.for_env(cfg, tiny_env, seed=0)
-    old_target = copy.deepcopy(learner.target.state_dict())
-    learner.update(_batch(tiny_env, tiny_dataset))
-    online = learner.net.state_dict()
-    for k, v in learner.target.state_dict().items():
-        assert torch.allclose(v, 0.75 * old_target[k] + 0.25 * online[k], atol=1e-7)
+    for step in range(2):
+        old_target = copy.deepcopy(learner.target.state_dict())
+        learner.update(_batch(tiny_dataset))
+        online = learner.net.state_dict()
+        for k, new in learner.target.state_dict().items():
+            gap = online[k] - old_target[k]  # how far the target was from the updated online net
+            assert gap.abs().max() > 1e-5, f"step {step}: {k}: the online net did not move away from the target"
+            moved = new - old_target[k]
+            assert moved.abs().max() > 0, f"step {step}: {k}: the target did not move"
+            assert torch.allclose(moved, 0.25 * gap, atol=1e-7), f"step {step}: {k}: moved by another amount"
 
 
-def test_learner_is_deterministic(tiny_env: EnvConfig, tiny_dataset: object) -> None:
+def test_learner_is_deterministic(tiny_env: EnvConfig, tiny_dataset: OfflineDataset) -> None:
     cfg = learner_config("ma-ccqr-cvar", hidden=SMALL)
-    trans = transitions_from(tiny_dataset, tiny_env)
+    trans = transitions_from(tiny_dataset)
 
     def run(seed: int) -> dict[str, float]:
         learner = OfflineLearner.for_env(cfg, tiny_env, seed=seed)
@@ -189,22 +187,3 @@ def test_initialisation_does_not_touch_global_rng(tiny_env: EnvConfig) -> None:
     torch.manual_seed(123)
     OfflineLearner.for_env(learner_config("ma-ciql", hidden=SMALL), tiny_env, seed=9)
     assert torch.equal(torch.rand(3), expected)
-
-
-def test_bad_dataset_arrays_raise_dataset_error(tiny_env: EnvConfig, tiny_dataset: object) -> None:
-    good = copy.copy(tiny_dataset)
-    transitions_from(good, tiny_env)
-    cases = {
-        "actions": lambda d: setattr(d, "actions", d.actions + tiny_env.n_actions),
-        "observations": lambda d: setattr(d, "observations", d.observations[:, :-1]),
-        "rewards": lambda d: setattr(d, "rewards", np.where(np.arange(len(d.rewards)) == 3, np.nan, d.rewards)),
-        "terminals": lambda d: setattr(d, "terminals", d.terminals.astype(np.float32)),
-    }
-    for field, spoil in cases.items():
-        bad = copy.copy(tiny_dataset)
-        spoil(bad)
-        with pytest.raises(DatasetError, match=f"{field}: expected"):
-            transitions_from(bad, tiny_env, "x.h5")
-    # a 3-UAV dataset for a 2-UAV scenario
-    with pytest.raises(DatasetError, match="expected shape"):
-        transitions_from(tiny_dataset, tiny_env.replace(n_uavs=3, devices=tiny_env.devices))

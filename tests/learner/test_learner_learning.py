@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from riskmarl.learner import read_metrics_csv, train, train_config
+from riskmarl.io import read_metrics_csv
+from riskmarl.learner import train, train_config
 
 pytestmark = pytest.mark.slow
 
@@ -70,4 +71,3 @@ def test_cvar_variant_violates_less_than_the_risk_neutral_one(paper_dataset: Any
     print(f"violations (mean of epochs {EPOCHS_QR - LAST + 1}-{EPOCHS_QR}): MA-CCQR {neutral}, MA-CCQR-CVaR {cvar}")
     gaps = np.subtract(neutral, cvar)
     assert gaps.mean() > 0, f"violations MA-CCQR {neutral} vs MA-CCQR-CVaR {cvar}"
-    assert np.mean(cvar) < np.mean(neutral)

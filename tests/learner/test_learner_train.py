@@ -6,17 +6,20 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import torch
+from learner_helpers import random_dataset, variant
 
+from riskmarl.data import OfflineDataset
 from riskmarl.errors import CheckpointError, ConfigError, DatasetError
 from riskmarl.evaluate import evaluate_policy
+from riskmarl.io import read_metrics_csv
 from riskmarl.learner import (
     METRICS_COLUMNS,
     TrainConfig,
     load_checkpoint,
     policy_from_checkpoint,
-    read_metrics_csv,
     train,
     train_config,
 )
@@ -64,13 +67,11 @@ def test_run_folder_contents(tmp_path: Path, tiny_dataset: Any) -> None:
 
 
 def test_same_seed_same_metrics_other_seed_other_metrics(tmp_path: Path, tiny_dataset: Any) -> None:
-    a = train(tiny_config(epochs=2, seed=1), tmp_path / "a", dataset=tiny_dataset, progress=False)
-    b = train(tiny_config(epochs=2, seed=1), tmp_path / "b", dataset=tiny_dataset, progress=False)
-    c = train(tiny_config(epochs=2, seed=2), tmp_path / "c", dataset=tiny_dataset, progress=False)
+    for name, seed in (("a", 1), ("b", 1), ("c", 2)):
+        train(tiny_config(epochs=2, seed=seed), tmp_path / name, dataset=tiny_dataset, progress=False)
     rows = [without_timings(read_metrics_csv(tmp_path / x / "metrics.csv")) for x in "abc"]
     assert rows[0] == rows[1]
     assert rows[0] != rows[2]
-    assert a["final"]["loss"] == b["final"]["loss"] != c["final"]["loss"]
 
 
 @pytest.mark.parametrize("algo", ["ma-ciql", "ma-ccqr-cvar"])
@@ -123,12 +124,9 @@ def test_out_folder_holding_a_run_is_refused(tmp_path: Path, tiny_dataset: Any) 
     assert (other / "notes.txt").read_text() == "mine"  # overwrite removes only run files
 
 
-def test_resume_with_another_dataset_is_refused(tmp_path: Path, tiny_dataset: Any) -> None:
-    import copy
-
+def test_resume_with_another_dataset_is_refused(tmp_path: Path, tiny_dataset: Any, tiny_env: Any) -> None:
     train(tiny_config(epochs=1), tmp_path / "r", dataset=tiny_dataset, progress=False)
-    other = copy.copy(tiny_dataset)
-    other.metadata = {**tiny_dataset.metadata, "sha256": "0" * 64}
+    other = random_dataset(tiny_env, episodes=15, seed=4, folder=tmp_path)
     with pytest.raises(ConfigError, match="checksum"):
         train(tiny_config(epochs=2), tmp_path / "r", resume=True, dataset=other, progress=False)
 
@@ -167,12 +165,40 @@ def test_nothing_branches_on_the_preset_name(tmp_path: Path, tiny_dataset: Any) 
 
 
 def test_dataset_without_checksum_is_refused(tmp_path: Path, tiny_dataset: Any) -> None:
-    import copy
+    import dataclasses
 
-    bad = copy.copy(tiny_dataset)
-    bad.metadata = {"env_config": tiny_dataset.metadata["env_config"]}
-    with pytest.raises(DatasetError, match="sha256"):
-        train(tiny_config(epochs=1), tmp_path / "r", dataset=bad, progress=False)
+    meta = {k: v for k, v in tiny_dataset.metadata.items() if k != "sha256"}
+    with pytest.raises(DatasetError, match=r"^memory.h5: metadata.sha256: expected present, found missing$"):
+        train(tiny_config(epochs=1), tmp_path / "r", dataset=dataclasses.replace(tiny_dataset, metadata=meta))
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize(
+    ("field", "message"),
+    [
+        ("actions", r"actions\[0, 0\]: expected an action in \[0, 55\)"),
+        ("observations", r"observations.shape: expected \[T=300, S=14\]"),
+        ("rewards", r"rewards\[3\]: expected a finite number, found nan"),
+        ("terminals", "terminals.dtype: expected bool, found float32"),
+        ("not-a-dataset", "expected a riskmarl.data.OfflineDataset, found dict"),
+    ],
+)
+def test_bad_datasets_are_refused_by_the_datasets_validation(
+    tmp_path: Path, tiny_dataset: OfflineDataset, field: str, message: str
+) -> None:
+    """The learner relies on riskmarl.data's validation of a dataset given in memory (a file is
+    validated by load_dataset): one line naming the field, nothing written."""
+    d = tiny_dataset
+    spoilt: Any = {
+        "actions": lambda: variant(d, actions=d.actions + d.env_config.n_actions),
+        "observations": lambda: variant(d, observations=d.observations[:, :-1]),
+        "rewards": lambda: variant(d, rewards=np.where(np.arange(len(d.rewards)) == 3, np.nan, d.rewards)),
+        "terminals": lambda: variant(d, terminals=d.terminals.astype(np.float32)),
+        "not-a-dataset": lambda: {"observations": d.observations},
+    }[field]()
+    with pytest.raises(DatasetError, match=f"^x.h5: {message}"):
+        train(tiny_config(epochs=1).replace(dataset="x.h5"), tmp_path / "r", dataset=spoilt, progress=False)
+    assert not (tmp_path / "r").exists()
 
 
 def test_tensorboard_events_are_written(tmp_path: Path, tiny_dataset: Any) -> None:
@@ -182,12 +208,9 @@ def test_tensorboard_events_are_written(tmp_path: Path, tiny_dataset: Any) -> No
 
 
 def test_overwrite_with_a_bad_dataset_keeps_the_old_run(tmp_path: Path, tiny_dataset: Any) -> None:
-    import copy
-
     out = tmp_path / "r"
     train(tiny_config(epochs=1), out, dataset=tiny_dataset, progress=False)
-    bad = copy.copy(tiny_dataset)
-    bad.actions = bad.actions * 0 - 1
+    bad = variant(tiny_dataset, actions=tiny_dataset.actions * 0 - 1)
     with pytest.raises(DatasetError, match="actions"):
         train(tiny_config(epochs=1), out, overwrite=True, dataset=bad, progress=False)
     assert (out / "config.json").is_file() and (out / "checkpoints" / "last.pt").is_file()

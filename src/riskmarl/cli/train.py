@@ -6,10 +6,15 @@ import argparse
 import dataclasses
 import json
 import re
+import sys
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
 
 from riskmarl.algos import ALGORITHMS, LearnerConfig, get_algorithm
 from riskmarl.configs import add_config_arguments, overrides_from_args
-from riskmarl.learner import TrainConfig, train
+from riskmarl.learner import DivergenceWarning, TrainConfig, train
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -28,7 +33,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--out", required=True, help="run folder (new or empty, unless --resume or --overwrite is given)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true", help="continue the run in --out from checkpoints/last.pt")
-    mode.add_argument("--overwrite", action="store_true", help="replace the run files in --out")
+    mode.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the run in --out (only files riskmarl wrote; a folder that is not a run is refused)",
+    )
     p.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     add_config_arguments(
         p, TrainConfig, "training (fields of TrainConfig)", exclude=("algo", "dataset", "learner")
@@ -48,13 +57,31 @@ def _preset_defaults_in_help(parser: argparse.ArgumentParser) -> None:
             action.help = re.sub(r" \(default [^()]*\)$", "", action.help)
 
 
+@contextmanager
+def _divergence_warnings_as_lines() -> Iterator[None]:
+    """Print a :class:`DivergenceWarning` as one line ``riskmarl: warning: ...`` on stderr."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", DivergenceWarning)
+        default = warnings.showwarning
+
+        def show(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+            if issubclass(category, DivergenceWarning):
+                print(f"riskmarl: warning: {message}", file=sys.stderr)
+            else:
+                default(message, category, *args, **kwargs)
+
+        warnings.showwarning = show
+        yield
+
+
 def run(args: argparse.Namespace) -> int:
     algo = get_algorithm(args.algo)
     learner = algo.config.replace(**overrides_from_args(args, LearnerConfig))
     train_fields = overrides_from_args(args, TrainConfig)
     train_fields = {k: v for k, v in train_fields.items() if k not in ("algo", "dataset", "learner")}
     config = TrainConfig(algo=algo.name, dataset=args.dataset, learner=learner, **train_fields)
-    summary = train(config, args.out, resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
+    with _divergence_warnings_as_lines():
+        summary = train(config, args.out, resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
     final, best = summary["final"], summary["best"]
     print(f"run: {summary['out_dir']} ({summary['algo']}, seed {summary['seed']}, {summary['epochs']} epochs)")
     for label, row in (("final", final), ("best", best)):
