@@ -19,7 +19,6 @@ output then labels the estimate as a lower bound.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import shutil
@@ -47,7 +46,9 @@ def main() -> int:
 
     from riskmarl import __version__
     from riskmarl.experiments.cache import ensure_dataset
-    from riskmarl.experiments.reproduce import EXPERIMENT_DEFS, reproduce, resolve_profile
+    from riskmarl.experiments.registry import EXPERIMENT_DEFS, resolve_profile
+    from riskmarl.experiments.reproduce import reproduce
+    from riskmarl.io import atomic_write_json
 
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="riskmarl-bench-"))
     profile = resolve_profile(False, args.epochs, args.eval_episodes, args.collect_episodes)
@@ -113,7 +114,7 @@ def main() -> int:
     verdict = "meets" if estimate < TARGET_S else "misses"
     print(f"target: under {TARGET_S} s (20 min) -> {verdict} it")
     if args.json:
-        Path(args.json).write_text(json.dumps(record, indent=2) + "\n")
+        atomic_write_json(args.json, record, sort_keys=False)
     return 0
 
 

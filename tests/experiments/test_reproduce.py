@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from riskmarl.cli import main
-from riskmarl.experiments.reproduce import EXPERIMENT_DEFS, experiment_cells, resolve_profile
+from riskmarl.experiments.reproduce import EXPERIMENT_DEFS, build_report, experiment_cells, resolve_profile
 
 torch.set_num_threads(1)
 
@@ -51,7 +51,20 @@ def check_report(out: Path) -> None:
         assert (out / rel).is_file(), rel
 
 
-def test_reproduce_table3_and_fig6_quick(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def no_rollouts(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make every rollout of riskmarl.evaluate raise (rendering must read, not roll out)."""
+    import riskmarl.evaluate
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a rollout ran while the report was built")
+
+    monkeypatch.setattr(riskmarl.evaluate, "rollout", refuse)
+    monkeypatch.setattr(riskmarl.evaluate, "evaluate_policy", refuse)
+
+
+def test_reproduce_table3_and_fig6_quick(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     out = tmp_path / "repro"
     assert main(["reproduce", "table3", "--out", str(out), *TINY]) == 0
     printed = capsys.readouterr().out
@@ -72,6 +85,18 @@ def test_reproduce_table3_and_fig6_quick(tmp_path: Path, capsys: pytest.CaptureF
     assert "riskmarl reproduce fig6 --quick" in md and "wall time" in md and "riskmarl 0." in md
     check_report(out)
     assert (out / "fig6" / "fig6.png").is_file()
+    # Fig. 6's trajectories were recorded by its seed-0 training cells.
+    trajectories = sorted(p.parent.name for p in (out / "runs").glob("*/trajectory.npz"))
+    assert {t.split("__")[0] for t in trajectories} == {"algo=ma-ciqr", "algo=ma-ciqr-cvar"}
+    assert all(t.endswith("__seed=0") for t in trajectories)
+
+    # Building the report again runs no rollout and gives the same report.
+    no_rollouts(monkeypatch)
+    build_report(out)
+    assert (out / "report.md").read_text() == md
+    assert "no finished seed-0 policy" not in md
+    assert main(["reproduce", "fig6", "--out", str(out), *TINY]) == 0  # nothing left to run, nothing rolled out
+    check_report(out)
 
 
 @pytest.mark.slow

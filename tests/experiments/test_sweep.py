@@ -133,6 +133,7 @@ def broken_collect(env_config, out, **kwargs):  # type: ignore[no-untyped-def]
 
 
 def test_folder_with_other_parameters_is_refused(tmp_path: Path) -> None:
+    from riskmarl.errors import ConfigError
     from riskmarl.experiments.sweep import run_sweep
 
     cells = grid()[:1]
@@ -140,8 +141,12 @@ def test_folder_with_other_parameters_is_refused(tmp_path: Path) -> None:
     changed = expand_grid(["ma-ccqr"], [0], [("env", "power_weight", [100.0])], fixed_learner={"epochs": 4})
     assert changed[0].name == cells[0].name
     (tmp_path / "runs" / cells[0].name / "summary.json").unlink()
-    result = run_sweep(changed, tmp_path, workers=1, progress=False, trainer=FakeTrainer(), collect=fake_collect)
-    assert len(result.failed) == 1 and "other parameters" in result.failed[0]["error"]
+    before = (tmp_path / "sweep.json").read_text()
+    # Refused before any work: nothing trained, sweep.json as it was.
+    with pytest.raises(ConfigError, match="other parameters"):
+        run_sweep(changed, tmp_path, workers=1, progress=False, trainer=FakeTrainer(), collect=fake_collect)
+    assert (tmp_path / "sweep.json").read_text() == before
+    assert len(calls(tmp_path / "runs" / cells[0].name)) == 1
 
 
 def _ensure(root: str) -> str:
@@ -155,7 +160,7 @@ def test_dataset_cache_collects_once_under_concurrency(tmp_path: Path) -> None:
         paths = pool.map(_ensure, [str(tmp_path)] * 2)
     assert paths[0] == paths[1]
     assert len((tmp_path / "collect_calls.txt").read_text().splitlines()) == 1
-    assert not list(tmp_path.glob("*.tmp-*"))  # no temporary folder left
+    assert not list(tmp_path.glob("*.riskmarl-tmp"))  # no temporary folder left
     # The same request again reuses the file without collecting.
     assert _ensure(str(tmp_path)) == paths[0]
     assert len((tmp_path / "collect_calls.txt").read_text().splitlines()) == 1

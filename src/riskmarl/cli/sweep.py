@@ -86,6 +86,7 @@ def build_cells(args: argparse.Namespace) -> list[Any]:
     from riskmarl.envs import get_preset
     from riskmarl.experiments.cell import learner_classes
     from riskmarl.experiments.spec import BEHAVIOUR_ALGO, expand_grid, parse_seeds, parse_set_values, split_set
+    from riskmarl.validation import check_int
 
     algos = [a.strip() for a in args.algos.split(",") if a.strip()]
     if not algos:
@@ -101,8 +102,7 @@ def build_cells(args: argparse.Namespace) -> list[Any]:
     for flag, name in (("epochs", "epochs"), ("eval_episodes", "eval_episodes")):
         value = getattr(args, flag)
         if value is not None:
-            if value < 1:
-                raise ConfigError(f"--{flag.replace('_', '-')}: {value} is too small; allowed: an integer >= 1")
+            check_int(f"--{flag.replace('_', '-')}", value, 1)
             if any(field == name for _, field, _ in grid):
                 raise ConfigError(f"--{flag.replace('_', '-')}: also given with --set {name}; allowed: one of them")
             fixed[name] = value

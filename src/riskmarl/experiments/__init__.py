@@ -2,15 +2,21 @@
 
 - :mod:`~riskmarl.experiments.spec`: cells, grids, folder names, dataset cache keys;
 - :mod:`~riskmarl.experiments.cache`: the content-addressed dataset cache;
-- :mod:`~riskmarl.experiments.cell`: running one cell (skip, resume, failure isolation);
+- :mod:`~riskmarl.experiments.cell`: running one cell (skip, resume, failure isolation; the idle
+  cells and the trajectories that figures need);
 - :mod:`~riskmarl.experiments.backends`: the local process pool and the Ray backend;
 - :mod:`~riskmarl.experiments.sweep`: the scheduler and the sweep table ``cells.csv``;
 - :mod:`~riskmarl.experiments.aggregate`: means and 95 % bootstrap intervals across seeds;
 - :mod:`~riskmarl.experiments.plots`, :mod:`~riskmarl.experiments.report`: figures and reports;
+- :mod:`~riskmarl.experiments.groups`: the paper's algorithm groups, from the presets;
+- :mod:`~riskmarl.experiments.registry`: the paper's experiments as data (cells + renderer);
+- :mod:`~riskmarl.experiments.render`: renderers, run folders -> report blocks and artifacts;
+- :mod:`~riskmarl.experiments.writer`: writes figures, tables, the report and its ledger;
 - :mod:`~riskmarl.experiments.reproduce`: the paper's Figs. 4-8 and Table III as commands.
 
-Plots and reports read run folders only through their files (``metrics.csv``, ``summary.json``,
-``policy.pt``); nothing here imports training internals.
+Renderers read run folders only through their files (``metrics.csv``, ``summary.json``,
+``trajectory.npz``) and run no rollout; nothing here imports training internals. Every file is
+written through :mod:`riskmarl.io`.
 """
 
 from __future__ import annotations

@@ -14,12 +14,9 @@ sample picks n whole seed curves, so the band at every epoch uses the same draws
 
 from __future__ import annotations
 
-import csv
 import math
-import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -175,17 +172,9 @@ class Curve:
     n: int
 
 
-def read_metrics_csv(path: str | os.PathLike[str]) -> list[dict[str, float]]:
-    """The rows of a run folder's ``metrics.csv`` as floats (empty list if the file is missing)."""
-    path = Path(path)
-    if not path.is_file():
-        return []
-    with open(path, newline="") as handle:
-        return [{k: _number(v) for k, v in row.items() if k is not None} for row in csv.DictReader(handle)]
-
-
 def curve(label: str, runs: Sequence[Sequence[Mapping[str, float]]], metric: str, x: str = "epoch") -> Curve:
-    """The mean curve of ``metric`` over runs (each a list of metrics rows) with its band.
+    """The mean curve of ``metric`` over runs (each a list of metrics rows, as
+    :func:`riskmarl.io.read_metrics_csv` reads them) with its band.
 
     Runs are cut to the epochs they all have (the shortest run), so that every point averages
     the same seeds.
@@ -214,5 +203,4 @@ __all__ = [
     "estimate",
     "estimate_of",
     "group_rows",
-    "read_metrics_csv",
 ]

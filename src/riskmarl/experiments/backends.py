@@ -6,12 +6,15 @@ tasks; the scheduler in :mod:`riskmarl.experiments.sweep` decides what to run.
 
 - :class:`LocalBackend`: a ``concurrent.futures.ProcessPoolExecutor`` with ``workers`` processes
   (started with ``spawn``, so no worker inherits the parent's threads), each calling
-  ``torch.set_num_threads(1)`` once.
+  ``torch.set_num_threads(1)`` once. A worker ends when the sweep's process dies, even by
+  ``kill -9``: on Linux the kernel signals it (``prctl(PR_SET_PDEATHSIG)``), elsewhere a watchdog
+  thread notices that its parent is gone (:func:`watch_parent`).
 - :class:`RayBackend`: each task is a Ray task with ``num_cpus=1`` on the cluster at ``address``;
   without an address a local Ray is started for the sweep (``include_dashboard=False``,
-  ``num_cpus=workers``) and stopped at the end. Ray is imported only here and only when chosen;
-  install it with ``pip install riskmarl[ray]``. On a multi-machine cluster the sweep folder must
-  be on a file system that every node sees, and every node needs riskmarl installed.
+  ``num_cpus=workers``) and stopped at the end; every process of that local Ray listens on the
+  loopback address 127.0.0.1 only (:func:`loopback_ray`). Ray is imported only here and only when
+  chosen; install it with ``pip install riskmarl[ray]``. On a multi-machine cluster the sweep
+  folder must be on a file system that every node sees, and every node needs riskmarl installed.
 """
 
 from __future__ import annotations
@@ -20,10 +23,15 @@ import concurrent.futures as cf
 import contextlib
 import multiprocessing
 import os
-from collections.abc import Callable, Sequence
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Literal, Protocol
 
 from riskmarl.errors import ConfigError
+from riskmarl.validation import check_int
 
 BackendName = Literal["local", "ray"]
 BACKENDS: tuple[str, ...] = ("local", "ray")
@@ -31,6 +39,52 @@ BACKENDS: tuple[str, ...] = ("local", "ray")
 
 class WorkerLost(RuntimeError):
     """A task's process died (killed, out of memory, crashed) before it returned."""
+
+
+#: Seconds between two checks of the watchdog thread of :func:`watch_parent`.
+PARENT_POLL_S = 1.0
+_PR_SET_PDEATHSIG = 1
+
+
+def _set_parent_death_signal(sig: int) -> bool:
+    """Linux: ask the kernel to send ``sig`` to this process when its parent dies. False elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        return int(libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def watch_parent(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
+    """Make this process end when the process ``parent_pid`` (its parent) dies, however it dies.
+
+    Linux: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``. Everywhere (also as the fallback): a daemon
+    thread that polls :func:`os.getppid` and ends the process once it differs from ``parent_pid``
+    (the orphan was re-parented). A parent that died before this call is noticed at once.
+    (The kernel's signal follows the parent *thread* that started the process: the pool starts its
+    workers from the thread that submits, the sweep's.)
+    """
+    _set_parent_death_signal(signal.SIGKILL)
+    if os.getppid() != parent_pid:  # the parent died before the signal was armed
+        os._exit(1)
+
+    def watchdog() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watchdog, name="riskmarl-parent-watchdog", daemon=True).start()
+
+
+def init_local_worker(parent_pid: int) -> None:
+    """The initializer of every local pool worker: end with the sweep's process, one thread each."""
+    watch_parent(parent_pid)
+    init_worker()
 
 
 def init_worker() -> None:
@@ -80,7 +134,12 @@ class LocalBackend:
         self._pool = self._new_pool()
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:
-        return cf.ProcessPoolExecutor(max_workers=self.capacity, mp_context=self._context, initializer=init_worker)
+        return cf.ProcessPoolExecutor(
+            max_workers=self.capacity,
+            mp_context=self._context,
+            initializer=init_local_worker,
+            initargs=(os.getpid(),),
+        )
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> cf.Future[Any]:
         try:
@@ -126,6 +185,42 @@ def import_ray() -> Any:
     return ray
 
 
+LOOPBACK = "127.0.0.1"
+#: Ray's switch for a single-machine Ray: "0" makes the node's address the loopback one, and Ray's
+#: servers (GCS, raylet, workers, agents) then listen on 127.0.0.1 instead of every address.
+RAY_CLUSTER_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+@contextlib.contextmanager
+def loopback_ray() -> Iterator[None]:
+    """While a local Ray starts: a single-machine Ray whose processes listen on 127.0.0.1 only.
+
+    ``ray.init(_node_ip_address="127.0.0.1")`` alone is not enough: Ray replaces a loopback node
+    address by the machine's own, and its gRPC servers bind every address unless the node's address
+    is the loopback one. Ray keeps the node on the loopback address where multi-machine clusters
+    are switched off (its ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``); this sets that switch for the
+    start (the environment, inherited by Ray's processes, and Ray's constant read at import) and
+    restores both afterwards.
+    """
+    saved_env = os.environ.get(RAY_CLUSTER_ENV)
+    constants: Any = None
+    with contextlib.suppress(ImportError):
+        from ray._private import ray_constants as constants
+    saved_flag = getattr(constants, "ENABLE_RAY_CLUSTER", None)
+    os.environ[RAY_CLUSTER_ENV] = "0"
+    if saved_flag is not None:
+        constants.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        if saved_env is None:
+            os.environ.pop(RAY_CLUSTER_ENV, None)
+        else:
+            os.environ[RAY_CLUSTER_ENV] = saved_env
+        if saved_flag is not None:
+            constants.ENABLE_RAY_CLUSTER = saved_flag
+
+
 class RayBackend:
     """Each task a Ray task (``num_cpus=1``, no retries) on the cluster at ``address``."""
 
@@ -147,12 +242,15 @@ class RayBackend:
                         f"{str(exc)[:160]}); allowed: the address of a running cluster (ray start --head)"
                     ) from None
             else:
-                ray.init(
-                    num_cpus=check_workers(workers),
-                    include_dashboard=False,
-                    logging_level=logging.WARNING,
-                    log_to_driver=False,
-                )
+                num_cpus = check_workers(workers)
+                with loopback_ray():
+                    ray.init(
+                        num_cpus=num_cpus,
+                        include_dashboard=False,
+                        logging_level=logging.WARNING,
+                        log_to_driver=False,
+                        _node_ip_address=LOOPBACK,
+                    )
                 self._owns_cluster = True
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.capacity = max(1, min(cpus, check_workers(workers))) if workers and address else max(1, cpus)
@@ -184,8 +282,7 @@ def check_workers(workers: int | None) -> int:
     """``workers`` validated; None means ``os.cpu_count()``."""
     if workers is None:
         return os.cpu_count() or 1
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ConfigError(f"--workers: {workers!r} is not allowed; allowed: an integer >= 1")
+    check_int("--workers", workers, 1)
     return workers
 
 
@@ -209,6 +306,9 @@ __all__ = [
     "WorkerLost",
     "check_workers",
     "import_ray",
+    "init_local_worker",
     "init_worker",
+    "loopback_ray",
     "make_backend",
+    "watch_parent",
 ]

@@ -2,16 +2,17 @@
 
 The key (:func:`riskmarl.experiments.spec.dataset_key`) hashes the resolved env config, the
 collection parameters and the data seed, so cells that ask for the same data share one file.
-A dataset is collected into a temporary folder ``DIR/datasets/<key>.tmp-<pid>-<n>/`` and renamed
-into place when it is complete (with the behaviour policy the collector saves beside it), under an
+A dataset is collected into a temporary folder beside its final place (:func:`riskmarl.io.temporary_dir`,
+``DIR/datasets/.<key>.<pid>-<random>.riskmarl-tmp/``) and published by a rename when it is complete
+(:func:`riskmarl.io.publish_dir`, with the behaviour policy the collector saves beside it), under an
 exclusive lock ``DIR/datasets/<key>.lock`` (``fcntl.flock``): a second process that asks for the
-same key waits for the first and then reuses its file. A crash leaves no half-written dataset.
+same key waits for the first and then reuses its file. A crash leaves no half-written dataset, and
+the temporary folders of dead processes are removed before a collection starts.
 """
 
 from __future__ import annotations
 
 import contextlib
-import itertools
 import json
 import os
 import shutil
@@ -22,6 +23,7 @@ from typing import Any
 from riskmarl.envs import EnvConfig
 from riskmarl.errors import DatasetError
 from riskmarl.experiments.spec import DataParams, dataset_key
+from riskmarl.io import atomic_write_json, publish_dir, remove_stale_temporaries, temporary_dir
 
 #: ``collect(env_config, out, behaviour=..., fraction=..., start=..., episodes=..., seed=...,
 #: progress=...) -> Path`` (the signature of ``riskmarl.data.collect_dataset``).
@@ -31,8 +33,6 @@ CollectFn = Callable[..., Path]
 KEY_FILE = "key.json"
 #: File name the cache asks the collector to write.
 DATASET_FILE = "dataset.h5"
-
-_counter = itertools.count()
 
 
 def default_collect(env_config: EnvConfig, out: Path, **kwargs: Any) -> Path:
@@ -97,9 +97,9 @@ def ensure_dataset(
         found = cached_dataset_path(root, key)  # another process may have finished meanwhile
         if found is not None:
             return found
-        tmp = root / f"{key}.tmp-{os.getpid()}-{next(_counter)}"
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
+        remove_stale_temporaries(root)  # folders of collections whose process died
+        final = root / key
+        tmp = temporary_dir(final)
         try:
             written = Path(
                 collect(
@@ -121,11 +121,10 @@ def ensure_dataset(
                 "env_config": env_config.to_dict(),
                 "data": data.to_dict(),
             }
-            (tmp / KEY_FILE).write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
-            final = root / key
+            atomic_write_json(tmp / KEY_FILE, record)
             if final.exists():  # a folder without a record: an older, broken attempt
                 shutil.rmtree(final)
-            os.replace(tmp, final)
+            publish_dir(tmp, final)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise

@@ -1,42 +1,55 @@
 """One cell of a sweep: run it (or skip / resume it), isolate its failure, and read its result.
 
 A cell's run folder is ``DIR/runs/<cell name>/``: the learner's run folder (``config.json``,
-``metrics.csv``, ``checkpoints/``, ``policy.pt``, ``summary.json``) plus three files of the sweep:
+``metrics.csv``, ``checkpoints/``, ``policy.pt``, ``summary.json``) plus the files of the sweep:
 
 - ``cell.json``: the cell's parameters; a folder made with other parameters is refused;
 - ``cell_status.json``: ``status`` (``done`` or ``failed``), ``error`` (one line), ``wall_s``;
-- ``error.txt``: the traceback of the last failure (removed when the cell is run again).
+- ``error.txt``: the traceback of the last failure (removed when the cell is run again);
+- ``trajectory.npz``: for a cell with the extra ``trajectory``, the first test episode (seed
+  :data:`riskmarl.evaluate.TEST_SEED`) of its final policy: ``positions [T + 1, I, 2]`` and
+  ``in_risk_region [T, I]`` (what Fig. 6 draws).
 
-``summary.json`` present means finished: the cell is skipped. Otherwise, if
-``checkpoints/last.pt`` exists, training resumes from it (``train(..., resume=True)``); if not,
-it starts afresh. While a cell runs, its lock ``DIR/locks/<cell name>.lock`` is held, so that two
-sweeps on one folder never train the same cell at once.
+A behaviour cell evaluates the dataset's behaviour policy, an idle cell the idle policy (every UAV
+hovers and serves no device; no dataset): each writes a one-row ``metrics.csv`` (epoch 0) and
+``summary.json`` like a trained run, so reports read every kind the same way.
+
+``summary.json`` present (and every extra computed) means finished: the cell is skipped; a
+finished cell that lacks an extra computes only that. Otherwise, if ``checkpoints/last.pt``
+exists, training resumes from it (``train(..., resume=True)``); if not, it starts afresh. While a
+cell runs, its lock ``DIR/locks/<cell name>.lock`` is held, so that two sweeps on one folder never
+train the same cell at once. Every file is written through :mod:`riskmarl.io` (atomically).
 """
 
 from __future__ import annotations
 
 import contextlib
-import csv
 import dataclasses
 import json
 import os
 import time
 import traceback
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
+
 from riskmarl.errors import CheckpointError, ConfigError
-from riskmarl.experiments.aggregate import read_metrics_csv
 from riskmarl.experiments.cache import CollectFn, ensure_dataset
 from riskmarl.experiments.spec import LEARNER_KEYS_SET_BY_SWEEP, CellSpec
+from riskmarl.io import atomic_path, atomic_write_json, atomic_write_text, read_metrics_csv, write_metrics_csv
 
 CELL_FILE = "cell.json"
 CELL_STATUS_FILE = "cell_status.json"
 ERROR_FILE = "error.txt"
 SUMMARY_FILE = "summary.json"
 METRICS_FILE = "metrics.csv"
+POLICY_FILE = "policy.pt"
+TRAJECTORY_FILE = "trajectory.npz"
 LAST_CHECKPOINT = Path("checkpoints") / "last.pt"
+#: The file each extra (:data:`riskmarl.experiments.spec.EXTRAS`) writes into the run folder.
+EXTRA_FILES: dict[str, str] = {"trajectory": TRAJECTORY_FILE}
 
 
 class Trainer(Protocol):
@@ -92,10 +105,8 @@ def build_train_config(cell: CellSpec, dataset: Path) -> Any:
 
 
 def validate_for_learner(cells: Sequence[CellSpec]) -> None:
-    """Check, before any work, what riskmarl's learner and collector would refuse: every distinct
-    learner config (built with a placeholder dataset path) and every dataset slice."""
-    from riskmarl.data import slice_rows
-
+    """Check, before any work, what riskmarl's learner would refuse: every distinct learner config
+    (built with a placeholder dataset path)."""
     seen: set[str] = set()
     for cell in cells:
         if cell.kind == "train":
@@ -103,7 +114,21 @@ def validate_for_learner(cells: Sequence[CellSpec]) -> None:
             if key not in seen:
                 seen.add(key)
                 build_train_config(cell, Path("dataset.h5"))
+
+
+def validate_for_collector(cells: Sequence[CellSpec]) -> None:
+    """Check, before any work, what riskmarl's dataset collector would refuse: the behaviour policy
+    of every dataset and every dataset slice."""
+    from riskmarl.data import BEHAVIOURS, slice_rows
+
+    for cell in cells:
+        if not cell.needs_dataset():
+            continue
         data = cell.data_params()
+        if data.behaviour not in BEHAVIOURS:
+            raise ConfigError(
+                f"behaviour: {data.behaviour!r} is not a behaviour policy; allowed: {', '.join(BEHAVIOURS)}"
+            )
         slice_rows(data.episodes * cell.env_config().episode_length, data.fraction, data.start)
 
 
@@ -124,34 +149,88 @@ class LearnerTrainer:
         on the learner's test episodes; write ``config.json``, a one-row ``metrics.csv`` (epoch 0)
         and ``summary.json``."""
         from riskmarl.data import behaviour_policy_path
-        from riskmarl.evaluate import METRIC_KEYS, evaluate_policy
-        from riskmarl.learner import TrainConfig
         from riskmarl.policy import load_policy
 
-        defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
-        episodes = int(cell.learner.get("eval_episodes", defaults["eval_episodes"]))
-        eval_seed = int(cell.learner.get("eval_seed", defaults["eval_seed"]))
         policy_path = Path(behaviour_policy_path(dataset))
-        policy = load_policy(policy_path)
-        t0 = time.perf_counter()
-        metrics = evaluate_policy(policy, cell.env_config(), episodes, eval_seed)
-        row = {"epoch": 0, **{k: metrics[k] for k in METRIC_KEYS}, "train_s": 0.0, "eval_s": time.perf_counter() - t0}
-        write_json(
-            run_dir / "config.json",
-            {
-                "kind": "behaviour",
-                "policy": str(policy_path),
-                "dataset": str(dataset),
-                "eval_episodes": episodes,
-                "eval_seed": eval_seed,
-                "env_config": cell.env_config().to_dict(),
-            },
+        record = {"policy": str(policy_path), "dataset": str(dataset)}
+        write_evaluation(cell, run_dir, "behaviour", load_policy(policy_path), record)
+
+
+def evaluation_settings(cell: CellSpec) -> tuple[int, int]:
+    """(test episodes, seed of test episode 0) of an evaluation cell: its learner keys
+    ``eval_episodes`` / ``eval_seed``, else the learner's defaults."""
+    from riskmarl.learner import TrainConfig
+
+    defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+    episodes = int(cell.learner.get("eval_episodes", defaults["eval_episodes"]))
+    eval_seed = int(cell.learner.get("eval_seed", defaults["eval_seed"]))
+    return episodes, eval_seed
+
+
+def write_evaluation(cell: CellSpec, run_dir: Path, kind: str, act: Any, record: Mapping[str, Any]) -> None:
+    """Evaluate ``act`` (a policy or an action function) on the cell's test episodes and write
+    ``config.json``, a one-row ``metrics.csv`` (epoch 0) and ``summary.json``."""
+    from riskmarl.evaluate import METRIC_KEYS, evaluate_policy
+
+    episodes, eval_seed = evaluation_settings(cell)
+    t0 = time.perf_counter()
+    metrics = evaluate_policy(act, cell.env_config(), episodes, eval_seed)
+    row = {"epoch": 0, **{k: metrics[k] for k in METRIC_KEYS}, "train_s": 0.0, "eval_s": time.perf_counter() - t0}
+    atomic_write_json(
+        run_dir / "config.json",
+        {
+            "kind": kind,
+            **record,
+            "eval_episodes": episodes,
+            "eval_seed": eval_seed,
+            "env_config": cell.env_config().to_dict(),
+        },
+    )
+    write_metrics_csv(run_dir / METRICS_FILE, list(row), [row])
+    atomic_write_json(run_dir / SUMMARY_FILE, {"kind": kind, "final": row, **record})
+
+
+def idle_actions(n_uavs: int, n_devices: int) -> Callable[[np.ndarray], np.ndarray]:
+    """The idle policy: every UAV hovers (direction 0) and serves no device (device index M)."""
+    idle_action = 5 * n_devices  # device M = "serve no device", direction 0 = hover
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return np.full((obs.shape[0], n_uavs), idle_action, dtype=np.int64)
+
+    return act
+
+
+def evaluate_idle(cell: CellSpec, run_dir: Path) -> None:
+    """An idle cell: the idle policy on the cell's test episodes (the idle point of Figs. 5 and 8,
+    measured with exactly the figures' metrics)."""
+    env = cell.env_config()
+    write_evaluation(cell, run_dir, "idle", idle_actions(env.n_uavs, env.n_devices), {"policy": "idle"})
+
+
+def record_trajectory(cell: CellSpec, run_dir: Path) -> None:
+    """The extra ``trajectory``: the first test episode of the run's final policy, with the UAVs'
+    cells, as ``trajectory.npz`` (``positions [T + 1, I, 2]``, ``in_risk_region [T, I]``)."""
+    from riskmarl.evaluate import TEST_SEED, rollout
+    from riskmarl.policy import load_policy
+
+    policy = load_policy(run_dir / POLICY_FILE)
+    traj = rollout(policy, cell.env_config(), episodes=1, seed=TEST_SEED, record_positions=True)
+    assert traj.positions is not None
+    with atomic_path(run_dir / TRAJECTORY_FILE) as tmp, open(tmp, "wb") as handle:
+        np.savez(
+            handle,
+            positions=traj.positions[:, 0],
+            in_risk_region=traj.in_risk_region[:, 0],
+            seed=np.int64(TEST_SEED),
         )
-        with open(run_dir / METRICS_FILE, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(row))
-            writer.writeheader()
-            writer.writerow(row)
-        write_json(run_dir / SUMMARY_FILE, {"kind": "behaviour", "final": row, "policy": str(policy_path)})
+
+
+#: How each extra is computed from a finished run folder.
+EXTRA_FUNCTIONS: dict[str, Callable[[CellSpec, Path], None]] = {"trajectory": record_trajectory}
+
+
+def missing_extras(run_dir: Path, cell: CellSpec) -> list[str]:
+    return [e for e in cell.extras if not (run_dir / EXTRA_FILES[e]).is_file()]
 
 
 def run_dir_of(out: str | os.PathLike[str], cell: CellSpec) -> Path:
@@ -160,6 +239,12 @@ def run_dir_of(out: str | os.PathLike[str], cell: CellSpec) -> Path:
 
 def is_finished(run_dir: Path) -> bool:
     return (run_dir / SUMMARY_FILE).is_file()
+
+
+def is_complete(out: str | os.PathLike[str], cell: CellSpec) -> bool:
+    """Finished, with every extra the cell asks for (nothing left to run)."""
+    run_dir = run_dir_of(out, cell)
+    return is_finished(run_dir) and not missing_extras(run_dir, cell)
 
 
 @contextlib.contextmanager
@@ -199,22 +284,15 @@ def check_cell_file(run_dir: Path, cell: CellSpec) -> None:
         )
 
 
-def write_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
-
-
 def record_failure(
     run_dir: Path, cell: CellSpec, message: str, details: str | None = None, wall_s: float = 0.0
 ) -> None:
     """Write ``cell.json``, ``cell_status.json`` (status failed, the one-line error) and ``error.txt``."""
     run_dir.mkdir(parents=True, exist_ok=True)
     if not (run_dir / CELL_FILE).is_file():
-        write_json(run_dir / CELL_FILE, cell.to_dict())
-    write_json(run_dir / CELL_STATUS_FILE, {"status": "failed", "error": message, "wall_s": wall_s})
-    (run_dir / ERROR_FILE).write_text((details or message).rstrip() + "\n")
+        atomic_write_json(run_dir / CELL_FILE, cell.to_dict())
+    atomic_write_json(run_dir / CELL_STATUS_FILE, {"status": "failed", "error": message, "wall_s": wall_s})
+    atomic_write_text(run_dir / ERROR_FILE, (details or message).rstrip() + "\n")
 
 
 def execute_cell(
@@ -233,28 +311,42 @@ def execute_cell(
         try:
             check_cell_file(run_dir, cell)
             if is_finished(run_dir):
-                return {"name": cell.name, "status": "skipped", "error": "", "wall_s": 0.0}
+                missing = missing_extras(run_dir, cell)
+                if not missing:
+                    return {"name": cell.name, "status": "skipped", "error": "", "wall_s": 0.0}
+                for extra in missing:  # a finished run that another experiment asked for more
+                    EXTRA_FUNCTIONS[extra](cell, run_dir)
+                return _done(run_dir, cell, start)
             run_dir.mkdir(parents=True, exist_ok=True)
-            write_json(run_dir / CELL_FILE, cell.to_dict())
+            atomic_write_json(run_dir / CELL_FILE, cell.to_dict())
             (run_dir / ERROR_FILE).unlink(missing_ok=True)
             (run_dir / CELL_STATUS_FILE).unlink(missing_ok=True)
-            dataset = ensure_dataset(out_path / "datasets", cell.env_config(), cell.data_params(), collect=collect)
-            engine = trainer if trainer is not None else LearnerTrainer()
-            if cell.kind == "behaviour":
-                engine.behaviour(cell, dataset, run_dir)
+            if cell.kind == "idle":
+                evaluate_idle(cell, run_dir)
             else:
-                engine.train(cell, dataset, run_dir, resume=(run_dir / LAST_CHECKPOINT).is_file())
+                dataset = ensure_dataset(out_path / "datasets", cell.env_config(), cell.data_params(), collect=collect)
+                engine = trainer if trainer is not None else LearnerTrainer()
+                if cell.kind == "behaviour":
+                    engine.behaviour(cell, dataset, run_dir)
+                else:
+                    engine.train(cell, dataset, run_dir, resume=(run_dir / LAST_CHECKPOINT).is_file())
             if not is_finished(run_dir):
                 raise CheckpointError(f"{run_dir}: training returned but wrote no {SUMMARY_FILE}")
-            wall = time.perf_counter() - start
-            write_json(run_dir / CELL_FILE, cell.to_dict())  # in case the learner rewrote the folder
-            write_json(run_dir / CELL_STATUS_FILE, {"status": "done", "error": "", "wall_s": wall})
-            return {"name": cell.name, "status": "done", "error": "", "wall_s": wall}
+            for extra in cell.extras:
+                EXTRA_FUNCTIONS[extra](cell, run_dir)
+            atomic_write_json(run_dir / CELL_FILE, cell.to_dict())  # in case the learner rewrote the folder
+            return _done(run_dir, cell, start)
         except Exception as exc:
             message = f"{type(exc).__name__}: {exc}".splitlines()[0][:500]
             wall = time.perf_counter() - start
             record_failure(run_dir, cell, message, traceback.format_exc(), wall)
             return {"name": cell.name, "status": "failed", "error": message, "wall_s": wall}
+
+
+def _done(run_dir: Path, cell: CellSpec, start: float) -> dict[str, Any]:
+    wall = time.perf_counter() - start
+    atomic_write_json(run_dir / CELL_STATUS_FILE, {"status": "done", "error": "", "wall_s": wall})
+    return {"name": cell.name, "status": "done", "error": "", "wall_s": wall}
 
 
 def cell_status(run_dir: Path) -> dict[str, Any]:
@@ -280,7 +372,7 @@ def cell_row(out: Path, cell: CellSpec) -> dict[str, Any]:
     row.update(cell.params())
     status = cell_status(run_dir)
     row["status"] = status["status"]
-    metrics = read_metrics_csv(run_dir / METRICS_FILE) if status["status"] == "done" else []
+    metrics = read_metrics_csv(run_dir / METRICS_FILE, missing_ok=True) if status["status"] == "done" else []
     if metrics:
         last = metrics[-1]
         row["epochs_done"] = int(last.get("epoch", len(metrics)))
@@ -294,22 +386,32 @@ __all__ = [
     "CELL_FILE",
     "CELL_STATUS_FILE",
     "ERROR_FILE",
+    "EXTRA_FILES",
     "LAST_CHECKPOINT",
     "METRICS_FILE",
+    "POLICY_FILE",
     "SUMMARY_FILE",
     "TRAIN_FIELDS_SET_BY_SWEEP",
+    "TRAJECTORY_FILE",
     "LearnerTrainer",
     "Trainer",
     "build_train_config",
     "cell_row",
     "cell_status",
     "check_cell_file",
+    "evaluate_idle",
     "execute_cell",
+    "idle_actions",
+    "is_complete",
     "is_finished",
     "learner_classes",
     "learner_field_names",
+    "missing_extras",
     "record_failure",
+    "record_trajectory",
     "run_dir_of",
     "try_lock",
+    "validate_for_collector",
     "validate_for_learner",
+    "write_evaluation",
 ]

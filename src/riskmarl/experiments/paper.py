@@ -6,6 +6,9 @@ the report sets our computed numbers beside the claims the paper's text makes ab
 
 from __future__ import annotations
 
+#: The paper's names of the algorithms (and of the online behaviour row), from the presets.
+from riskmarl.experiments.groups import PAPER_NAMES
+
 #: Table III (3 UAVs, 15 devices, 6 % dataset, P_risk = lambda / 2.5, 150 epochs, 100 test
 #: episodes): algorithm -> (average return / 1000, CVaR_0.15 return / 1000, violations in %).
 PAPER_TABLE3: dict[str, tuple[float, float, float]] = {
@@ -15,21 +18,6 @@ PAPER_TABLE3: dict[str, tuple[float, float, float]] = {
     "ma-ccql": (-3.8518, -4.4695, 17.7),
     "ma-ccqr": (-1.4028, -2.1775, 8.56),
     "ma-ccqr-cvar": (-1.3641, -1.8513, 5.83),
-}
-
-#: The paper's names of the algorithms (and of the online behaviour row).
-PAPER_NAMES: dict[str, str] = {
-    "online-dqn": "MA-DQN (online)",
-    "ma-diqn": "MA-DIQN",
-    "ma-dcqn": "MA-DCQN",
-    "ma-ciql": "MA-CIQL",
-    "ma-ccql": "MA-CCQL",
-    "ma-qr-diqn": "MA-QR-DIQN",
-    "ma-qr-dcqn": "MA-QR-DCQN",
-    "ma-ciqr": "MA-CIQR",
-    "ma-ccqr": "MA-CCQR",
-    "ma-ciqr-cvar": "MA-CIQR-CVaR",
-    "ma-ccqr-cvar": "MA-CCQR-CVaR",
 }
 
 #: The claims of the paper's text about each figure (Sec. VI-C), quoted in the report beside our

@@ -1,8 +1,11 @@
 """Figures of the reproductions, drawn with matplotlib's Agg canvas (no display, no pyplot state).
 
-Every figure is saved twice, as ``<stem>.png`` (150 dpi) and ``<stem>.pdf``. Curves show the
-mean over seeds as a line and the 95 % bootstrap band (:mod:`riskmarl.experiments.aggregate`) as
-a shaded area; trade-off points show the mean with the interval as error bars.
+Each ``*_figure`` function only draws: it returns a :class:`~matplotlib.figure.Figure` and writes
+nothing. :func:`save` writes a figure twice, as ``<stem>.png`` (150 dpi) and ``<stem>.pdf``, each
+atomically (:func:`riskmarl.io.atomic_path`); ``plot_*`` draw and save. Curves show the mean over
+seeds as a line and the 95 % bootstrap band (:mod:`riskmarl.experiments.aggregate`) as a shaded
+area; trade-off points show the mean with the interval as error bars. Colours and line styles come
+from the algorithms' presets (:func:`riskmarl.experiments.groups.plot_family`).
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ from matplotlib.patches import Rectangle
 
 from riskmarl.envs import EnvConfig
 from riskmarl.experiments.aggregate import Curve, Estimate
+from riskmarl.experiments.groups import centralised, plot_family
+from riskmarl.io import atomic_path
 
 #: One colour per algorithm family (independent and centralised variants share it; centralised
 #: ones are dashed), so that figures are comparable.
@@ -34,30 +39,27 @@ UAV_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2")
 
 
 def style_of(algo: str) -> dict[str, object]:
-    """Colour and line style of an algorithm preset name (e.g. ``ma-ccqr-cvar``)."""
-    family = {
-        "ma-diqn": "dqn",
-        "ma-dcqn": "dqn",
-        "ma-qr-diqn": "qr-dqn",
-        "ma-qr-dcqn": "qr-dqn",
-        "ma-ciql": "cql",
-        "ma-ccql": "cql",
-        "ma-ciqr": "cqr",
-        "ma-ccqr": "cqr",
-        "ma-ciqr-cvar": "cqr-cvar",
-        "ma-ccqr-cvar": "cqr-cvar",
-    }.get(algo, "online")
-    centralised = algo in ("ma-dcqn", "ma-ccql", "ma-qr-dcqn", "ma-ccqr", "ma-ccqr-cvar")
-    return {"color": FAMILY_COLOURS[family], "linestyle": "--" if centralised else "-"}
+    """Colour and line style of an algorithm preset name (e.g. ``ma-ccqr-cvar``): one colour per
+    family, dashed for the centralised variant."""
+    return {"color": FAMILY_COLOURS[plot_family(algo)], "linestyle": "--" if centralised(algo) else "-"}
+
+
+#: Suffixes of a saved figure, in the order :func:`save` returns them.
+FIGURE_SUFFIXES = (".png", ".pdf")
+
+
+def figure_paths(stem: Path) -> list[Path]:
+    """``[stem.png, stem.pdf]``: the files :func:`save` writes."""
+    return [stem.with_suffix(suffix) for suffix in FIGURE_SUFFIXES]
 
 
 def save(fig: Figure, stem: Path) -> list[Path]:
-    """Save ``fig`` as ``stem.png`` and ``stem.pdf``; returns both paths."""
-    stem.parent.mkdir(parents=True, exist_ok=True)
+    """Save ``fig`` as ``stem.png`` and ``stem.pdf``, each atomically; returns both paths."""
     FigureCanvasAgg(fig)
-    paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
-    fig.savefig(paths[0], dpi=150, bbox_inches="tight")
-    fig.savefig(paths[1], bbox_inches="tight")
+    paths = figure_paths(stem)
+    for path, options in zip(paths, ({"dpi": 150}, {}), strict=True):
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format=path.suffix.lstrip("."), bbox_inches="tight", **options)  # type: ignore[arg-type]
     return paths
 
 
@@ -69,9 +71,9 @@ class CurvePanel:
     curves: Sequence[tuple[str, Curve]]  # (algo preset name, its curve)
 
 
-def plot_curves(
-    panels: Sequence[CurvePanel], stem: Path, ylabel: str, xlabel: str = "training epoch", suptitle: str = ""
-) -> list[Path]:
+def curves_figure(
+    panels: Sequence[CurvePanel], ylabel: str, xlabel: str = "training epoch", suptitle: str = ""
+) -> Figure:
     """Mean curve and 95 % band per algorithm, one axes per panel side by side."""
     fig = Figure(figsize=(6.4 * len(panels), 4.4))
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
@@ -93,7 +95,14 @@ def plot_curves(
         axes[-1].legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     if suptitle:
         fig.suptitle(suptitle, fontsize=11)
-    return save(fig, stem)
+    return fig
+
+
+def plot_curves(
+    panels: Sequence[CurvePanel], stem: Path, ylabel: str, xlabel: str = "training epoch", suptitle: str = ""
+) -> list[Path]:
+    """:func:`curves_figure`, saved as ``stem.png`` and ``stem.pdf``."""
+    return save(curves_figure(panels, ylabel, xlabel, suptitle), stem)
 
 
 @dataclass(frozen=True)
@@ -105,12 +114,11 @@ class TradeoffPoint:
     sum_aoi: Estimate
 
 
-def plot_tradeoff(
+def tradeoff_figure(
     series: Sequence[tuple[str, str, Sequence[TradeoffPoint]]],
-    stem: Path,
     idle: tuple[float, float] | None = None,
     title: str = "",
-) -> list[Path]:
+) -> Figure:
     """Sum-AoI against sum-power: one line per algorithm through its lambda points (sorted by
     power), error bars for the 95 % intervals, and the idle point (never serve) as a star.
 
@@ -136,7 +144,17 @@ def plot_tradeoff(
         ax.set_title(title, fontsize=10)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return save(fig, stem)
+    return fig
+
+
+def plot_tradeoff(
+    series: Sequence[tuple[str, str, Sequence[TradeoffPoint]]],
+    stem: Path,
+    idle: tuple[float, float] | None = None,
+    title: str = "",
+) -> list[Path]:
+    """:func:`tradeoff_figure`, saved as ``stem.png`` and ``stem.pdf``."""
+    return save(tradeoff_figure(series, idle, title), stem)
 
 
 def _errors(estimates: Sequence[Estimate]) -> np.ndarray | None:
@@ -155,9 +173,7 @@ class TrajectoryPanel:
     positions: np.ndarray
 
 
-def plot_trajectories(
-    config: EnvConfig, panels: Sequence[TrajectoryPanel], stem: Path, suptitle: str = ""
-) -> list[Path]:
+def trajectories_figure(config: EnvConfig, panels: Sequence[TrajectoryPanel], suptitle: str = "") -> Figure:
     """The grid with the risk region shaded, devices as crosses and each UAV's path (start: circle,
     end: square), one axes per panel."""
     fig = Figure(figsize=(4.8 * len(panels), 4.9))
@@ -188,16 +204,28 @@ def plot_trajectories(
         ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=config.n_uavs + 1)
     if suptitle:
         fig.suptitle(suptitle, fontsize=11)
-    return save(fig, stem)
+    return fig
+
+
+def plot_trajectories(
+    config: EnvConfig, panels: Sequence[TrajectoryPanel], stem: Path, suptitle: str = ""
+) -> list[Path]:
+    """:func:`trajectories_figure`, saved as ``stem.png`` and ``stem.pdf``."""
+    return save(trajectories_figure(config, panels, suptitle), stem)
 
 
 __all__ = [
+    "FIGURE_SUFFIXES",
     "CurvePanel",
     "TradeoffPoint",
     "TrajectoryPanel",
+    "curves_figure",
+    "figure_paths",
     "plot_curves",
     "plot_tradeoff",
     "plot_trajectories",
     "save",
     "style_of",
+    "tradeoff_figure",
+    "trajectories_figure",
 ]

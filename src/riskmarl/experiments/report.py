@@ -8,11 +8,12 @@ Inline text may use ``code`` spans (backticks) and **bold**.
 from __future__ import annotations
 
 import html
-import os
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from riskmarl.io import atomic_write_text
 
 
 @dataclass(frozen=True)
@@ -140,12 +141,9 @@ def to_html(blocks: Sequence[Block], title: str) -> str:
 
 def write_report(blocks: Sequence[Block], out_dir: Path, title: str, stem: str = "report") -> tuple[Path, Path]:
     """Write ``out_dir/<stem>.md`` and ``out_dir/<stem>.html`` (atomically); returns both paths."""
-    out_dir.mkdir(parents=True, exist_ok=True)
     paths = (out_dir / f"{stem}.md", out_dir / f"{stem}.html")
     for path, text in zip(paths, (to_markdown(blocks), to_html(blocks, title)), strict=True):
-        tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-        tmp.write_text(text)
-        os.replace(tmp, path)
+        atomic_write_text(path, text)
     return paths
 
 

@@ -32,12 +32,19 @@ from riskmarl.envs import EnvConfig, resolve
 from riskmarl.errors import ConfigError
 from riskmarl.validation import check_int, check_number, check_seed
 
-#: A cell trains an offline algorithm ("train") or evaluates the dataset's behaviour policy
-#: ("behaviour": the online MA-DQN row of Table III).
-CellKind = Literal["train", "behaviour"]
+#: A cell trains an offline algorithm ("train"), evaluates the dataset's behaviour policy
+#: ("behaviour": the online MA-DQN row of Table III) or evaluates the idle policy, every UAV
+#: hovering and serving no device ("idle": the idle point of Figs. 5 and 8; it needs no dataset).
+CellKind = Literal["train", "behaviour", "idle"]
+CELL_KINDS: tuple[str, ...] = ("train", "behaviour", "idle")
 
 #: The ``algo`` of a behaviour cell (the online MA-DQN that collected the dataset).
 BEHAVIOUR_ALGO = "online-dqn"
+#: The ``algo`` of an idle cell.
+IDLE_ALGO = "idle"
+#: What a training cell can compute from its finished run besides its metrics
+#: (``trajectory``: ``trajectory.npz``, the first test episode of its final policy, for Fig. 6).
+EXTRAS: tuple[str, ...] = ("trajectory",)
 
 
 @dataclass(frozen=True)
@@ -102,10 +109,25 @@ class CellSpec:
     """Parameters shown in the folder name (besides algo and seed)."""
 
     kind: CellKind = "train"
-    """``train`` (an offline algorithm) or ``behaviour`` (evaluate the dataset's behaviour policy)."""
+    """``train`` (an offline algorithm), ``behaviour`` (evaluate the dataset's behaviour policy) or
+    ``idle`` (evaluate the idle policy)."""
+
+    extras: tuple[str, ...] = ()
+    """Files computed from the finished run (:data:`EXTRAS`). Not part of the cell's identity
+    (folder name, :meth:`canonical`): a finished cell that lacks one computes it without training
+    again, and two requests of one cell with different extras are one cell with both."""
 
     def __post_init__(self) -> None:
         self.name_keys = tuple(self.name_keys)
+        self.extras = tuple(self.extras)
+        if self.kind not in CELL_KINDS:
+            raise ConfigError(f"kind: {self.kind!r} is not a cell kind; allowed: {', '.join(CELL_KINDS)}")
+        for extra in self.extras:
+            if extra not in EXTRAS or self.kind != "train":
+                raise ConfigError(
+                    f"extras: {extra!r} is not allowed for a {self.kind} cell; allowed: {', '.join(EXTRAS)} "
+                    "for a train cell"
+                )
         for key in self.name_keys:
             if self.param(key, _MISSING) is _MISSING:
                 raise ConfigError(
@@ -140,7 +162,7 @@ class CellSpec:
         return DataParams(**self.data)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "algo": self.algo,
             "seed": self.seed,
             "scenario": self.scenario,
@@ -150,6 +172,9 @@ class CellSpec:
             "name_keys": list(self.name_keys),
             "kind": self.kind,
         }
+        if self.extras:
+            out["extras"] = list(self.extras)
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> CellSpec:
@@ -162,11 +187,19 @@ class CellSpec:
             learner=dict(data.get("learner", {})),
             name_keys=tuple(data.get("name_keys", ())),
             kind=data.get("kind", "train"),
+            extras=tuple(data.get("extras", ())),
         )
 
     def canonical(self) -> str:
-        """A canonical JSON text of the cell (to detect a folder made with other parameters)."""
-        return json.dumps(_jsonable(self.to_dict()), sort_keys=True)
+        """A canonical JSON text of the cell (to detect a folder made with other parameters);
+        without the :attr:`extras`, which are no parameter of the run."""
+        data = self.to_dict()
+        data.pop("extras", None)
+        return json.dumps(_jsonable(data), sort_keys=True)
+
+    def needs_dataset(self) -> bool:
+        """Whether the cell trains on, or evaluates the behaviour policy of, a dataset."""
+        return self.kind != "idle"
 
 
 _MISSING = object()
@@ -374,6 +407,20 @@ def expand_grid(
     return cells
 
 
+def merge_cells(cells: Iterable[CellSpec]) -> list[CellSpec]:
+    """Each cell once (by folder name, first occurrence's order), with the union of the
+    :attr:`~CellSpec.extras` that its occurrences ask for."""
+    unique: dict[str, CellSpec] = {}
+    for cell in cells:
+        first = unique.get(cell.name)
+        if first is None:
+            unique[cell.name] = cell
+        elif not set(cell.extras) <= set(first.extras):
+            extras = (*first.extras, *(e for e in cell.extras if e not in first.extras))
+            unique[cell.name] = dataclasses.replace(first, extras=extras)
+    return list(unique.values())
+
+
 def validate_cells(cells: Iterable[CellSpec]) -> None:
     """Resolve every cell's env config and data parameters (raising ConfigError on a bad value)
     and refuse two cells with one folder name."""
@@ -389,8 +436,11 @@ def validate_cells(cells: Iterable[CellSpec]) -> None:
 
 __all__ = [
     "BEHAVIOUR_ALGO",
+    "CELL_KINDS",
     "DATA_KEYS",
     "ENV_KEYS",
+    "EXTRAS",
+    "IDLE_ALGO",
     "CellKind",
     "CellSpec",
     "DataParams",
@@ -398,6 +448,7 @@ __all__ = [
     "dataset_key",
     "expand_grid",
     "format_value",
+    "merge_cells",
     "parse_seeds",
     "parse_set_values",
     "split_set",

@@ -18,6 +18,7 @@ from riskmarl.experiments.aggregate import aggregate, estimate_of
 from riskmarl.experiments.report import markdown_table
 from riskmarl.experiments.spec import CellSpec
 from riskmarl.experiments.sweep import load_sweep_cells, table_rows, write_csv
+from riskmarl.io import atomic_write_text
 
 DEFAULT_METRICS = ("return_avg", "return_cvar", "violations_pct", "sum_aoi", "sum_power_w")
 
@@ -75,9 +76,10 @@ def summarize(
         values.append(str(srow["seeds_failed"]))
         md_rows.append(values)
     text = markdown_table(columns, md_rows)
-    (out / "summary.md").write_text(
+    atomic_write_text(
+        out / "summary.md",
         "Mean over training seeds ± half-width of the 95 % percentile-bootstrap interval (10,000 resamples, "
-        "seed 0); n = finished seeds / seeds.\n\n" + text + "\n"
+        "seed 0); n = finished seeds / seeds.\n\n" + text + "\n",
     )
     return summary, text
 

@@ -13,6 +13,13 @@ dataset), then starts each cell as soon as its dataset exists, keeping at most
 unfinished one resumes from its checkpoint; a failed cell is recorded (``error.txt`` in its
 folder) and the others go on. An interrupted sweep (Ctrl-C, ``kill``) stops its workers; run the
 same command again to go on.
+
+Everything that can be refused is checked before any work and before ``sweep.json`` is written:
+the cells, the learner configs, the dataset parameters (a known behaviour policy, a slice that
+fits), the backend's settings, an ``--out`` that is not a folder, and run folders that hold cells
+with other parameters. At the start, the temporaries of dead processes are removed from the
+folder (:func:`riskmarl.io.remove_stale_temporaries`). Every file is written through
+:mod:`riskmarl.io`.
 """
 
 from __future__ import annotations
@@ -31,19 +38,23 @@ from pathlib import Path
 from typing import Any
 
 from riskmarl.envs import EnvConfig
+from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.experiments.backends import Backend, WorkerLost, make_backend
 from riskmarl.experiments.cache import CollectFn, cached_dataset_path, ensure_dataset
 from riskmarl.experiments.cell import (
     CELL_STATUS_FILE,
-    SUMMARY_FILE,
     Trainer,
     cell_row,
+    check_cell_file,
     execute_cell,
+    is_complete,
     record_failure,
     run_dir_of,
+    validate_for_collector,
     validate_for_learner,
 )
-from riskmarl.experiments.spec import CellSpec, DataParams, dataset_key, validate_cells
+from riskmarl.experiments.spec import CellSpec, DataParams, dataset_key, merge_cells, validate_cells
+from riskmarl.io import atomic_write_csv, atomic_write_json, remove_stale_temporaries
 
 CELLS_CSV = "cells.csv"
 SWEEP_JSON = "sweep.json"
@@ -88,92 +99,39 @@ def run_sweep(
     or a :class:`~riskmarl.experiments.backends.Backend` instance. ``trainer`` and ``collect``
     replace the learner and the dataset collector (they must be picklable); by default they are
     ``riskmarl.learner.train`` and ``riskmarl.data.collect_dataset``.
+
+    Cells with one folder name are run once, with the union of their extras. What can be refused
+    (:class:`~riskmarl.errors.ConfigError`) is refused before ``out/sweep.json`` is written and
+    before any task starts. Failed cells are listed on stderr at the end, with or without
+    ``progress`` (which only shows the progress bar and a line per failure as it happens).
     """
     start = time.perf_counter()
     out = Path(out)
-    cells = list(cells)
+    cells = merge_cells(cells)
     validate_cells(cells)
-    unique: dict[str, CellSpec] = {}
-    for cell in cells:
-        unique.setdefault(cell.name, cell)
-    cells = list(unique.values())
-    if trainer is None and collect is None:
+    if trainer is None:
         validate_for_learner(cells)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
-    (out / "datasets").mkdir(parents=True, exist_ok=True)
-    _write_json(
-        out / SWEEP_JSON,
-        {"command": command or " ".join(sys.argv), "cells": [c.to_dict() for c in cells]},
-    )
-
-    pending = [c for c in cells if not (run_dir_of(out, c) / SUMMARY_FILE).is_file()]
-    finished = len(cells) - len(pending)
-    # Datasets the pending cells need, by key; the cells waiting for each.
-    waiting: dict[str, list[CellSpec]] = {}
-    requests: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {}
-    ready: list[CellSpec] = []
-    for cell in pending:
-        env_config, data = cell.env_config(), cell.data_params()
-        key = dataset_key(env_config, data)
-        if cached_dataset_path(out / "datasets", key) is not None:
-            ready.append(cell)
-        else:
-            waiting.setdefault(key, []).append(cell)
-            requests[key] = (env_config.to_dict(), data.to_dict())
-
-    bar = _progress_bar(len(cells), finished, progress)
-    counts = {"done": finished, "failed": 0}
-    failed: list[dict[str, Any]] = []
+    if collect is None:
+        validate_for_collector(cells)
+    check_out_folder(out, cells)
     own_backend = not hasattr(backend, "submit")
     engine: Backend = make_backend(str(backend), workers, address) if own_backend else backend  # type: ignore[assignment]
-    in_flight: dict[Any, tuple[str, Any]] = {}  # handle -> ("data", key) or ("cell", CellSpec)
-    data_queue = list(requests)
     interrupted = True
-    previous_term = _stop_on_sigterm()
+    previous_term = None
+    bar = None
+    failed: list[dict[str, Any]] = []
     try:
-        while data_queue or ready or in_flight:
-            while len(in_flight) < engine.capacity and (data_queue or ready):
-                if data_queue:  # datasets first: cells wait for them
-                    key = data_queue.pop(0)
-                    env_d, data_d = requests[key]
-                    handle = engine.submit(collect_task, str(out / "datasets"), env_d, data_d, collect)
-                    in_flight[handle] = ("data", key)
-                else:
-                    cell = ready.pop(0)
-                    handle = engine.submit(execute_cell, cell.to_dict(), str(out), trainer, collect)
-                    in_flight[handle] = ("cell", cell)
-            _show(bar, counts, in_flight)
-            done_handles = engine.wait(list(in_flight), timeout=POLL_S)
-            for handle in done_handles:
-                what, item = in_flight.pop(handle)
-                if what == "data":
-                    try:
-                        engine.result(handle)
-                        ready.extend(waiting.pop(item, []))
-                    except (Exception, WorkerLost) as exc:  # the collection failed: its cells fail
-                        message = f"dataset collection failed: {type(exc).__name__}: {exc}"
-                        for cell in waiting.pop(item, []):
-                            record_failure(run_dir_of(out, cell), cell, message)
-                            failed.append({"name": cell.name, "error": message})
-                            counts["failed"] += 1
-                            _advance(bar)
-                    continue
-                cell = item
-                try:
-                    result = engine.result(handle)
-                except (Exception, WorkerLost) as exc:
-                    message = f"{type(exc).__name__}: {exc}"
-                    record_failure(run_dir_of(out, cell), cell, message)
-                    result = {"name": cell.name, "status": "failed", "error": message}
-                if result.get("status") == "failed":
-                    counts["failed"] += 1
-                    failed.append({"name": cell.name, "error": result.get("error", "")})
-                    if bar is None and progress:
-                        print(f"riskmarl: cell {cell.name} failed: {result.get('error', '')}", file=sys.stderr)
-                else:
-                    counts["done"] += 1
-                _advance(bar)
-            _show(bar, counts, in_flight)
+        (out / "runs").mkdir(parents=True, exist_ok=True)
+        (out / "datasets").mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(out, recursive=True)
+        atomic_write_json(
+            out / SWEEP_JSON,
+            {"command": command or " ".join(sys.argv), "cells": [c.to_dict() for c in cells]},
+        )
+        pending = [c for c in cells if not is_complete(out, c)]
+        bar = _progress_bar(len(cells), len(cells) - len(pending), progress)
+        previous_term = _stop_on_sigterm()
+        _schedule(engine, out, pending, len(cells) - len(pending), bar, progress, failed, trainer, collect)
         interrupted = False
     finally:
         if own_backend:
@@ -183,11 +141,109 @@ def run_sweep(
         if previous_term is not None:
             signal.signal(signal.SIGTERM, previous_term)
     rows = write_cells_csv(out, cells)
-    if failed and progress:
+    if failed:
         print(f"riskmarl: {len(failed)} of {len(cells)} cells failed:", file=sys.stderr)
         for f in failed:
             print(f"  {f['name']}: {f['error']}", file=sys.stderr)
     return SweepResult(out=out, rows=rows, wall_s=time.perf_counter() - start, failed=failed)
+
+
+def check_out_folder(out: Path, cells: Sequence[CellSpec]) -> None:
+    """Refuse, before any work, an ``out`` that is not a folder and run folders under it that hold
+    cells with other parameters (or an unreadable ``cell.json``)."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: {out} is a file, not a folder; allowed: a new folder or the folder of a sweep")
+    for name in ("runs", "datasets"):
+        if (out / name).exists() and not (out / name).is_dir():
+            raise ConfigError(f"--out: {out / name} is a file, not a folder; allowed: the folder of a sweep")
+    conflicts: list[str] = []
+    for cell in cells:
+        try:
+            check_cell_file(run_dir_of(out, cell), cell)
+        except CheckpointError as exc:
+            conflicts.append(str(exc))
+    if conflicts:
+        raise ConfigError(
+            f"--out: {len(conflicts)} run folder(s) of {out} hold cells with other parameters or an unreadable "
+            f"cell.json (first: {conflicts[0]})"
+        )
+
+
+def _schedule(
+    engine: Backend,
+    out: Path,
+    pending: list[CellSpec],
+    finished: int,
+    bar: Any,
+    progress: bool,
+    failed: list[dict[str, Any]],
+    trainer: Trainer | None,
+    collect: CollectFn | None,
+) -> None:
+    """Run the ``pending`` cells on ``engine``: datasets first, each cell once its dataset exists;
+    appends every failure to ``failed``."""
+    # Datasets the pending cells need, by key; the cells waiting for each.
+    waiting: dict[str, list[CellSpec]] = {}
+    requests: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {}
+    ready: list[CellSpec] = []
+    for cell in pending:
+        if not cell.needs_dataset():
+            ready.append(cell)
+            continue
+        env_config, data = cell.env_config(), cell.data_params()
+        key = dataset_key(env_config, data)
+        if cached_dataset_path(out / "datasets", key) is not None:
+            ready.append(cell)
+        else:
+            waiting.setdefault(key, []).append(cell)
+            requests[key] = (env_config.to_dict(), data.to_dict())
+
+    counts = {"done": finished, "failed": 0}
+    in_flight: dict[Any, tuple[str, Any]] = {}  # handle -> ("data", key) or ("cell", CellSpec)
+    data_queue = list(requests)
+    while data_queue or ready or in_flight:
+        while len(in_flight) < engine.capacity and (data_queue or ready):
+            if data_queue:  # datasets first: cells wait for them
+                key = data_queue.pop(0)
+                env_d, data_d = requests[key]
+                handle = engine.submit(collect_task, str(out / "datasets"), env_d, data_d, collect)
+                in_flight[handle] = ("data", key)
+            else:
+                cell = ready.pop(0)
+                handle = engine.submit(execute_cell, cell.to_dict(), str(out), trainer, collect)
+                in_flight[handle] = ("cell", cell)
+        _show(bar, counts, in_flight)
+        done_handles = engine.wait(list(in_flight), timeout=POLL_S)
+        for handle in done_handles:
+            what, item = in_flight.pop(handle)
+            if what == "data":
+                try:
+                    engine.result(handle)
+                    ready.extend(waiting.pop(item, []))
+                except (Exception, WorkerLost) as exc:  # the collection failed: its cells fail
+                    message = f"dataset collection failed: {type(exc).__name__}: {exc}"
+                    for cell in waiting.pop(item, []):
+                        record_failure(run_dir_of(out, cell), cell, message)
+                        failed.append({"name": cell.name, "error": message})
+                        counts["failed"] += 1
+                        _advance(bar)
+                continue
+            cell = item
+            try:
+                result = engine.result(handle)
+            except (Exception, WorkerLost) as exc:
+                message = f"{type(exc).__name__}: {exc}"
+                record_failure(run_dir_of(out, cell), cell, message)
+                result = {"name": cell.name, "status": "failed", "error": message}
+            if result.get("status") == "failed":
+                counts["failed"] += 1
+                failed.append({"name": cell.name, "error": result.get("error", "")})
+                if bar is None and progress:
+                    print(f"riskmarl: cell {cell.name} failed: {result.get('error', '')}", file=sys.stderr)
+            else:
+                counts["done"] += 1
+            _advance(bar)
+        _show(bar, counts, in_flight)
 
 
 def _stop_on_sigterm() -> Any:
@@ -228,12 +284,6 @@ def _advance(bar: Any) -> None:
         bar.update(1)
 
 
-def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
-
-
 # ------------------------------------------------------------------------------ the table
 def table_rows(out: str | os.PathLike[str], cells: Sequence[CellSpec]) -> list[dict[str, Any]]:
     """One row per cell, read from the cells' folders (status, parameters, final metrics)."""
@@ -256,13 +306,7 @@ def write_csv(path: Path, rows: Sequence[dict[str, Any]], columns: Sequence[str]
         for row in rows:
             cols += [k for k in row if k not in cols]
         columns = cols
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
-    with open(tmp, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(columns), extrasaction="ignore")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: _csv_value(row.get(k)) for k in columns})
-    os.replace(tmp, path)
+    atomic_write_csv(path, columns, ([_csv_value(row.get(k)) for k in columns] for row in rows))
 
 
 def _csv_value(value: Any) -> Any:
@@ -296,6 +340,7 @@ __all__ = [
     "CELL_STATUS_FILE",
     "SWEEP_JSON",
     "SweepResult",
+    "check_out_folder",
     "collect_task",
     "load_sweep_cells",
     "read_csv",

@@ -1,0 +1,268 @@
+"""The paper's experiments (Sec. VI-C) as data: for each one, its cells and its renderer.
+
+An :class:`Experiment` says which algorithms run in which settings (scenario, dataset size,
+lambda, P_risk), whether the online behaviour row is part of it, which extra results its figure
+needs, and which renderer of :mod:`riskmarl.experiments.render` turns the finished run folders
+into its figure, table and report section. Nothing here runs or writes anything.
+
+What a figure needs besides the metrics is computed by a cell and stored in its run folder, so
+that rendering needs no rollout:
+
+- Figs. 5 and 8 (``idle_point``): an *idle* cell per scenario evaluates the idle policy (every
+  UAV hovers and serves no device) on the profile's test episodes;
+- Fig. 6 (``trajectories``): its seed-0 training cells carry the extra ``trajectory``, the first
+  test episode of the final policy (``trajectory.npz``). The same cells are Fig. 4's; a finished
+  cell that lacks the file computes it without training again.
+
+The algorithm groups come from the presets' config fields (:mod:`riskmarl.experiments.groups`).
+
+| experiment | scenario | P_risk | dataset | algorithms |
+|---|---|---|---|---|
+| fig4 | paper-2uav | 100 | 16 % | the five independent ones |
+| fig5 | paper-2uav | lambda / 4, lambda swept | 16 %, one dataset per lambda | the five independent ones |
+| fig6 | paper-2uav | 100 | 16 % | MA-CIQR, MA-CIQR-CVaR (trajectories) |
+| fig7 | paper-3uav | 300 | 16 % and 6 % | all ten |
+| fig8 | paper-3uav | lambda / 2.5, lambda swept | 6 % | MA-CIQL/CCQL, MA-CIQR/CCQR, MA-CIQR-CVaR/CCQR-CVaR |
+| table3 | paper-3uav | lambda / 2.5 = 200 | 6 % | MA-DCQN, MA-QR-DCQN, MA-CCQL, MA-CCQR, MA-CCQR-CVaR + online MA-DQN |
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+from riskmarl.errors import ConfigError
+from riskmarl.experiments.groups import (
+    CENTRALISED,
+    CONSERVATIVE_PAIRS,
+    CONSERVATIVE_QUANTILE_INDEPENDENT,
+    INDEPENDENT,
+)
+from riskmarl.experiments.spec import BEHAVIOUR_ALGO, IDLE_ALGO, CellSpec, merge_cells
+from riskmarl.validation import check_int
+
+#: The lambda values of the trade-off figures (not stated in the paper; our choice).
+TRADEOFF_POWER_WEIGHTS = (100.0, 250.0, 500.0, 1000.0, 2500.0)
+#: Parameters in every reproduction cell's folder name.
+NAME_KEYS = ("scenario", "fraction", "power_weight", "risk_penalty")
+#: Parameters in an idle cell's folder name (it has no dataset and uses the scenario as it is).
+IDLE_NAME_KEYS = ("scenario",)
+EXPERIMENTS = ("fig4", "fig5", "fig6", "fig7", "fig8", "table3")
+
+
+@dataclass(frozen=True)
+class Profile:
+    """How long every cell runs. :data:`FULL` is the paper's; :data:`QUICK` a small smoke profile."""
+
+    name: str
+    epochs: int
+    """Training epochs per cell (the paper's K = 150)."""
+    eval_episodes: int
+    """Test episodes after every epoch (the paper: 100)."""
+    seeds: int
+    """Training seeds per setting (default of --seeds)."""
+    collect_episodes: int
+    """Episodes of online-DQN experience collected per dataset (published: 300)."""
+    power_weights: tuple[float, ...]
+    """The lambda values of Figs. 5 and 8."""
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["power_weights"] = list(self.power_weights)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Profile:
+        d = dict(data)
+        d["power_weights"] = tuple(float(x) for x in d["power_weights"])
+        return cls(**d)
+
+
+FULL = Profile(
+    "full", epochs=150, eval_episodes=100, seeds=5, collect_episodes=300, power_weights=TRADEOFF_POWER_WEIGHTS
+)
+QUICK = Profile(
+    "quick", epochs=40, eval_episodes=50, seeds=3, collect_episodes=100, power_weights=(250.0, 500.0, 1000.0)
+)
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One environment / dataset setting of an experiment."""
+
+    scenario: str
+    fraction: float
+    power_weight: float
+    risk_penalty: float
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One experiment of the paper: its cells (algorithms x settings x seeds, the online row, the
+    idle cells) and the renderer that reads them (a key of :data:`riskmarl.experiments.render.RENDERERS`)."""
+
+    name: str
+    paper: str
+    title: str
+    algos: tuple[str, ...]
+    settings: Callable[[Profile], list[Setting]]
+    renderer: str
+    online_row: bool = False
+    """Also evaluate the dataset's behaviour policy (Table III's online MA-DQN row)."""
+    idle_point: bool = False
+    """Also evaluate the idle policy on each scenario (the idle point of the trade-off figures)."""
+    trajectories: bool = False
+    """The seed-0 cells also record the first test episode of their final policy (Fig. 6)."""
+
+    def cells(self, profile: Profile, seeds: int) -> list[CellSpec]:
+        """The cells whose metrics the experiment shows: every algorithm x setting x seed (and the
+        online row)."""
+        extras = ("trajectory",) if self.trajectories else ()
+        cells: list[CellSpec] = []
+        for setting in self.settings(profile):
+            for algo in self.algos:
+                cells += [make_cell(algo, seed, setting, profile, extras if seed == 0 else ()) for seed in range(seeds)]
+            if self.online_row:
+                cells.append(make_cell(BEHAVIOUR_ALGO, 0, setting, profile))
+        return cells
+
+    def idle_cells(self, profile: Profile) -> list[CellSpec]:
+        """The idle cells of the experiment: one per scenario of its settings (none without
+        :attr:`idle_point`)."""
+        if not self.idle_point:
+            return []
+        scenarios = dict.fromkeys(s.scenario for s in self.settings(profile))
+        return [make_idle_cell(scenario, profile) for scenario in scenarios]
+
+    def all_cells(self, profile: Profile, seeds: int) -> list[CellSpec]:
+        return [*self.cells(profile, seeds), *self.idle_cells(profile)]
+
+
+def make_cell(algo: str, seed: int, s: Setting, profile: Profile, extras: Sequence[str] = ()) -> CellSpec:
+    return CellSpec(
+        algo=algo,
+        seed=seed,
+        scenario=s.scenario,
+        env={"power_weight": float(s.power_weight), "risk_penalty": float(s.risk_penalty)},
+        data={"fraction": float(s.fraction), "episodes": profile.collect_episodes},
+        learner={"epochs": profile.epochs, "eval_episodes": profile.eval_episodes},
+        name_keys=NAME_KEYS,
+        kind="behaviour" if algo == BEHAVIOUR_ALGO else "train",
+        extras=tuple(extras),
+    )
+
+
+def make_idle_cell(scenario: str, profile: Profile) -> CellSpec:
+    """The idle policy on ``scenario`` as it is (its default lambda and P_risk: the idle policy
+    uses no power and enters no risk region, so neither matters), on the profile's test episodes."""
+    return CellSpec(
+        algo=IDLE_ALGO,
+        seed=0,
+        scenario=scenario,
+        learner={"eval_episodes": profile.eval_episodes},
+        name_keys=IDLE_NAME_KEYS,
+        kind="idle",
+    )
+
+
+EXPERIMENT_DEFS: dict[str, Experiment] = {
+    "fig4": Experiment(
+        "fig4",
+        "Fig. 4",
+        "Average test return per epoch, independent training (2 UAVs, P_risk = 100, 16 %)",
+        INDEPENDENT,
+        lambda p: [Setting("paper-2uav", 0.16, 500.0, 100.0)],
+        renderer="curves",
+    ),
+    "fig5": Experiment(
+        "fig5",
+        "Fig. 5",
+        "Sum-AoI against sum-power, independent training (2 UAVs, P_risk = lambda / 4, 16 %)",
+        INDEPENDENT,
+        lambda p: [Setting("paper-2uav", 0.16, lam, lam / 4.0) for lam in p.power_weights],
+        renderer="tradeoff",
+        idle_point=True,
+    ),
+    "fig6": Experiment(
+        "fig6",
+        "Fig. 6",
+        "Trajectories of MA-CIQR and MA-CIQR-CVaR (2 UAVs, P_risk = 100, 16 %)",
+        CONSERVATIVE_QUANTILE_INDEPENDENT,
+        lambda p: [Setting("paper-2uav", 0.16, 500.0, 100.0)],
+        renderer="trajectories",
+        trajectories=True,
+    ),
+    "fig7": Experiment(
+        "fig7",
+        "Fig. 7",
+        "Average test return per epoch, independent vs centralised (3 UAVs, P_risk = 300, 16 % and 6 %)",
+        INDEPENDENT + CENTRALISED,
+        lambda p: [Setting("paper-3uav", 0.16, 500.0, 300.0), Setting("paper-3uav", 0.06, 500.0, 300.0)],
+        renderer="curves",
+    ),
+    "fig8": Experiment(
+        "fig8",
+        "Fig. 8",
+        "Sum-AoI against sum-power, both training styles (3 UAVs, P_risk = lambda / 2.5, 6 %)",
+        CONSERVATIVE_PAIRS,
+        lambda p: [Setting("paper-3uav", 0.06, lam, lam / 2.5) for lam in p.power_weights],
+        renderer="tradeoff",
+        idle_point=True,
+    ),
+    "table3": Experiment(
+        "table3",
+        "Table III",
+        "Average return, CVaR_0.15 return and violations (3 UAVs, P_risk = lambda / 2.5 = 200, 6 %)",
+        CENTRALISED,
+        lambda p: [Setting("paper-3uav", 0.06, 500.0, 200.0)],
+        renderer="table3",
+        online_row=True,
+    ),
+}
+
+
+def resolve_profile(
+    quick: bool, epochs: int | None = None, eval_episodes: int | None = None, collect_episodes: int | None = None
+) -> Profile:
+    """:data:`QUICK` or :data:`FULL`, with the given fields replaced (validated)."""
+    profile = QUICK if quick else FULL
+    for name, value in (("epochs", epochs), ("eval_episodes", eval_episodes), ("collect_episodes", collect_episodes)):
+        if value is None:
+            continue
+        check_int(f"--{name.replace('_', '-')}", value, 1)
+        profile = replace(profile, **{name: value})  # type: ignore[arg-type]
+    return profile
+
+
+def experiment_names(experiment: str) -> list[str]:
+    if experiment == "all":
+        return list(EXPERIMENTS)
+    if experiment not in EXPERIMENT_DEFS:
+        raise ConfigError(f"EXPERIMENT: {experiment!r} is not known; allowed: {', '.join(EXPERIMENTS)}, all")
+    return [experiment]
+
+
+def experiment_cells(names: Sequence[str], profile: Profile, seeds: int) -> list[CellSpec]:
+    """The cells of the experiments ``names`` (idle cells included), each cell once, with the
+    extras that any of the experiments asks of it."""
+    return merge_cells(cell for name in names for cell in EXPERIMENT_DEFS[name].all_cells(profile, seeds))
+
+
+__all__ = [
+    "EXPERIMENTS",
+    "EXPERIMENT_DEFS",
+    "FULL",
+    "IDLE_NAME_KEYS",
+    "NAME_KEYS",
+    "QUICK",
+    "TRADEOFF_POWER_WEIGHTS",
+    "Experiment",
+    "Profile",
+    "Setting",
+    "experiment_cells",
+    "experiment_names",
+    "make_cell",
+    "make_idle_cell",
+    "resolve_profile",
+]

@@ -1,0 +1,693 @@
+"""Renderers: the finished run folders of a reproduction -> report blocks and artifacts.
+
+A renderer reads (``metrics.csv`` and ``summary.json`` through the cells' rows, the idle cells'
+``metrics.csv``, Fig. 6's ``trajectory.npz``) and returns what the report shows: Markdown blocks
+(:mod:`riskmarl.experiments.report`) and *artifacts*, the content of the files beside the report
+(a figure, a table as CSV rows or Markdown text). It runs no rollout, trains nothing and writes
+nothing: :mod:`riskmarl.experiments.writer` writes the artifacts and the report. Rendering the
+same folder twice gives the same report.
+
+:func:`render_report` renders every experiment recorded in a folder's ledger
+(``reproduce.json``); :func:`report_blocks` adds the header of each section (the command, the
+profile, the wall time from the ledger).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import platform
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from riskmarl import __version__
+from riskmarl.envs import resolve
+from riskmarl.experiments import report as rp
+from riskmarl.experiments.aggregate import Curve, Estimate, aggregate, curve, estimate_of
+from riskmarl.experiments.cell import METRICS_FILE, TRAJECTORY_FILE, run_dir_of
+from riskmarl.experiments.groups import CENTRAL_OF, CONSERVATIVE_QUANTILE_INDEPENDENT, PLAIN_INDEPENDENT, paper_name
+from riskmarl.experiments.paper import PAPER_CLAIMS, PAPER_TABLE3
+from riskmarl.experiments.plots import (
+    CurvePanel,
+    TradeoffPoint,
+    TrajectoryPanel,
+    curves_figure,
+    figure_paths,
+    tradeoff_figure,
+    trajectories_figure,
+)
+from riskmarl.experiments.registry import EXPERIMENT_DEFS, EXPERIMENTS, Experiment, Profile, Setting
+from riskmarl.experiments.spec import BEHAVIOUR_ALGO, CellSpec
+from riskmarl.experiments.sweep import table_rows
+from riskmarl.io import read_metrics_csv
+
+#: Metrics aggregated over seeds in every table.
+METRICS = ("return_avg", "return_cvar", "violations_pct", "sum_aoi", "sum_power_w", "mean_aoi", "sum_power")
+GROUP_KEYS = ("algo", "kind", "scenario", "fraction", "power_weight", "risk_penalty")
+TITLE = "riskmarl: reproduction of the paper's experiments"
+
+
+# ================================================================================ artifacts
+@dataclass(frozen=True)
+class FigureArtifact:
+    """A figure to save as ``<stem>.png`` and ``<stem>.pdf`` (``stem`` relative to the folder)."""
+
+    stem: str
+    figure: Figure
+
+    @property
+    def files(self) -> list[str]:
+        return [p.as_posix() for p in figure_paths(Path(self.stem))]
+
+
+@dataclass(frozen=True)
+class TextArtifact:
+    """A text file (a Markdown table), ``path`` relative to the folder."""
+
+    path: str
+    text: str
+
+
+@dataclass(frozen=True)
+class CsvArtifact:
+    """A CSV table (columns: the union of the rows' keys), ``path`` relative to the folder."""
+
+    path: str
+    rows: list[dict[str, Any]]
+
+
+Artifact = FigureArtifact | TextArtifact | CsvArtifact
+
+
+@dataclass
+class Rendered:
+    """What a renderer returns: the section's blocks, its artifacts and its Markdown table (the
+    one the command prints)."""
+
+    blocks: list[rp.Block]
+    artifacts: list[Artifact] = field(default_factory=list)
+    table: str = ""
+
+
+# ================================================================================ context
+@dataclass
+class Context:
+    """What a renderer reads: the folder, the experiment, its cells and their table rows."""
+
+    out: Path
+    exp: Experiment
+    profile: Profile
+    seeds: int
+    cells: list[CellSpec]
+    rows: list[dict[str, Any]]
+    idle_cells: list[CellSpec] = field(default_factory=list)
+    idle_rows: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def folder(self) -> str:
+        """The experiment's output folder, relative to :attr:`out`."""
+        return self.exp.name
+
+    @functools.cached_property
+    def _summary(self) -> list[dict[str, Any]]:
+        return aggregate(self.rows, GROUP_KEYS, METRICS)
+
+    def summary(self) -> list[dict[str, Any]]:
+        """One row per (algo, setting): n and mean / CI of every metric over the seeds."""
+        return self._summary
+
+    def runs(self, algo: str, setting: Setting) -> list[list[dict[str, Any]]]:
+        """The metrics.csv rows of every finished seed of ``algo`` at ``setting``."""
+        out = []
+        for cell, row in zip(self.cells, self.rows, strict=True):
+            if cell.algo == algo and _matches(cell, setting) and row["status"] == "done":
+                out.append(read_metrics_csv(run_dir_of(self.out, cell) / METRICS_FILE, missing_ok=True))
+        return out
+
+    def idle_point(self, scenario: str) -> tuple[float, float] | None:
+        """(sum-power in W, sum-AoI) that the idle cell of ``scenario`` measured; None if it is not done."""
+        for cell, row in zip(self.idle_cells, self.idle_rows, strict=True):
+            if cell.scenario == scenario and row["status"] == "done":
+                metrics = read_metrics_csv(run_dir_of(self.out, cell) / METRICS_FILE, missing_ok=True)
+                if metrics:
+                    return float(metrics[-1]["sum_power_w"]), float(metrics[-1]["sum_aoi"])
+        return None
+
+
+def context(out: Path, name: str, profile: Profile, seeds: int) -> Context:
+    exp = EXPERIMENT_DEFS[name]
+    cells = exp.cells(profile, seeds)
+    idle = exp.idle_cells(profile)
+    return Context(out, exp, profile, seeds, cells, table_rows(out, cells), idle, table_rows(out, idle))
+
+
+def _at(s: Setting, scenario: str, fraction: Any, power_weight: Any, risk_penalty: Any) -> bool:
+    """Whether the parameters are the setting ``s``'s."""
+    return (
+        scenario == s.scenario
+        and math.isclose(float(fraction), s.fraction)
+        and math.isclose(float(power_weight), s.power_weight)
+        and math.isclose(float(risk_penalty), s.risk_penalty)
+    )
+
+
+def _matches(cell: CellSpec, s: Setting) -> bool:
+    return _at(s, cell.scenario, cell.data["fraction"], cell.env["power_weight"], cell.env["risk_penalty"])
+
+
+def _find(summary: Sequence[dict[str, Any]], algo: str, s: Setting) -> dict[str, Any] | None:
+    """The :func:`aggregate` row of ``algo`` at ``s`` (None if no seed of it finished)."""
+    for row in summary:
+        if row["algo"] == algo and _at(s, row["scenario"], row["fraction"], row["power_weight"], row["risk_penalty"]):
+            return row
+    return None
+
+
+# ================================================================================ the report
+@dataclass
+class Section:
+    """One experiment's part of the report, without its header (see :func:`report_blocks`)."""
+
+    name: str
+    exp: Experiment
+    profile: Profile
+    seeds: int
+    status: str
+    rendered: Rendered
+
+
+@dataclass
+class Report:
+    sections: list[Section]
+
+    @property
+    def artifacts(self) -> list[Artifact]:
+        return [a for s in self.sections for a in s.rendered.artifacts]
+
+    @property
+    def tables(self) -> dict[str, str]:
+        """The Markdown table of each experiment."""
+        return {s.name: s.rendered.table for s in self.sections}
+
+
+def render_report(out: str | os.PathLike[str], ledger: dict[str, Any]) -> Report:
+    """Render every experiment recorded in ``ledger`` (the folder's ``reproduce.json``) from the
+    run folders under ``out``. Reads only; see :func:`report_blocks` for the blocks."""
+    out = Path(out)
+    sections = []
+    for name in EXPERIMENTS:
+        entry = ledger.get(name)
+        if entry is None:
+            continue
+        profile = Profile.from_dict(entry["profile"])
+        ctx = context(out, name, profile, int(entry["seeds"]))
+        rendered = RENDERERS[ctx.exp.renderer](ctx)
+        sections.append(Section(name, ctx.exp, profile, ctx.seeds, _status_line(ctx), rendered))
+    return Report(sections)
+
+
+def report_blocks(report: Report, ledger: dict[str, Any]) -> list[rp.Block]:
+    """The blocks of ``report.md``: a header, then per experiment its command, profile and wall
+    time (from ``ledger``), its rendered blocks and the paper's claims."""
+    blocks: list[rp.Block] = [
+        rp.Heading("Reproduction of the paper's experiments", 1),
+        rp.Para(
+            f"riskmarl {__version__}, Python {platform.python_version()}, {platform.platform()}, "
+            f"{os.cpu_count()} CPU cores. Results below are ours, computed from the run folders under `runs/`; "
+            "the paper's published values sit beside them where the paper gives one. Means are over training "
+            "seeds (one dataset per setting, data seed 0) with 95 % percentile-bootstrap intervals "
+            "(10,000 resamples, seed 0); `± h` is half the interval's width and `n` the number of seeds."
+        ),
+    ]
+    for section in report.sections:
+        entry = ledger[section.name]
+        profile, exp = section.profile, section.exp
+        blocks.append(rp.Heading(f"{exp.paper}: {exp.title}", 2))
+        wall = entry.get("wall_s", entry.get("sweep_wall_s"))
+        blocks.append(
+            rp.Bullets(
+                [
+                    f"command: `{entry['command']}`",
+                    f"profile `{profile.name}`: {profile.epochs} epochs, {profile.eval_episodes} test episodes per "
+                    f"epoch, {entry['seeds']} training seeds, datasets from {profile.collect_episodes} episodes of "
+                    "online-DQN experience",
+                    f"wall time of that command: {_fmt_time(wall)} (backend {entry.get('backend')}, "
+                    f"workers {entry.get('workers') or os.cpu_count()}; the cells it shares with other "
+                    "experiments ran once)",
+                    section.status,
+                ]
+            )
+        )
+        if profile.name != "full":
+            blocks.append(
+                rp.Para(
+                    "**This is not the paper's protocol** (fewer epochs, seeds, test episodes and a shorter "
+                    "collection): its numbers check that the pipeline runs, not the paper's claims."
+                )
+            )
+        blocks += section.rendered.blocks
+        blocks.append(rp.Para("The paper's text about this experiment:"))
+        blocks.append(rp.Bullets(PAPER_CLAIMS[section.name]))
+    return blocks
+
+
+def _fmt_time(seconds: Any) -> str:
+    if seconds is None:
+        return "n/a"
+    s = float(seconds)
+    return f"{s:.0f} s ({s / 60:.1f} min)"
+
+
+def _status_line(ctx: Context) -> str:
+    rows = ctx.rows
+    done = sum(r["status"] == "done" for r in rows)
+    failed = [r for r in rows if r["status"] == "failed"]
+    text = f"cells: {done} of {len(rows)} done"
+    if failed:
+        text += f", {len(failed)} failed (first: `{failed[0]['name']}`: {failed[0]['error']})"
+    pending = len(rows) - done - len(failed)
+    if pending:
+        text += f", {pending} not finished"
+    for row in ctx.idle_rows:
+        if row["status"] != "done":
+            text += f"; idle-point cell `{row['name']}`: {row['status']}" + (
+                f" ({row['error']})" if row["error"] else ""
+            )
+    return text
+
+
+def _label(algo: str) -> str:
+    return paper_name(algo)
+
+
+def _est(row: dict[str, Any] | None, metric: str) -> Estimate:
+    if row is None:
+        return Estimate(math.nan, math.nan, math.nan, 0)
+    return estimate_of(row, metric)
+
+
+def _summary_table(
+    ctx: Context, settings: Sequence[Setting], extra_keys: Sequence[str] = ()
+) -> tuple[rp.Table, list[Artifact]]:
+    """Final-epoch metrics per algorithm (and setting), mean ± CI; also as CSV and Markdown files."""
+    summary = ctx.summary()
+    columns = [
+        "algorithm",
+        *extra_keys,
+        "average return",
+        "CVaR_0.15 return",
+        "violations %",
+        "sum-AoI",
+        "sum-power (W)",
+        "n",
+    ]
+    rows_md: list[list[str]] = []
+    csv_rows: list[dict[str, Any]] = []
+    for s in settings:
+        for algo in ctx.exp.algos:
+            row = _find(summary, algo, s)
+            keys = [_setting_value(s, k) for k in extra_keys]
+            rows_md.append(
+                [
+                    _label(algo),
+                    *keys,
+                    _est(row, "return_avg").format(4),
+                    _est(row, "return_cvar").format(4),
+                    _est(row, "violations_pct").format(2),
+                    _est(row, "sum_aoi").format(1),
+                    _est(row, "sum_power_w").format(4),
+                    str(row["n"] if row else 0),
+                ]
+            )
+            if row is not None:
+                csv_rows.append({"algorithm": _label(algo), **row})
+    name = ctx.exp.name
+    table = rp.Table(
+        columns,
+        rows_md,
+        caption=f"Final-epoch test metrics (returns / 1000). Also in `{name}/{name}.csv`.",
+    )
+    artifacts: list[Artifact] = [
+        CsvArtifact(f"{ctx.folder}/{name}.csv", csv_rows),
+        TextArtifact(f"{ctx.folder}/{name}.md", rp.markdown_table(columns, rows_md) + "\n"),
+    ]
+    return table, artifacts
+
+
+def _setting_value(s: Setting, key: str) -> str:
+    if key == "fraction":
+        return f"{100 * s.fraction:g} %"
+    if key == "power_weight":
+        return f"{s.power_weight:g}"
+    if key == "risk_penalty":
+        return f"{s.risk_penalty:g}"
+    return str(getattr(s, key))
+
+
+def _figure(ctx: Context, figure: Figure, caption: str) -> tuple[rp.Image, FigureArtifact]:
+    """The figure as an artifact ``<exp>/<exp>.png / .pdf`` and the block that shows it."""
+    artifact = FigureArtifact(f"{ctx.folder}/{ctx.exp.name}", figure)
+    png = next(p for p in artifact.files if p.endswith(".png"))
+    return rp.Image(png, caption, links=artifact.files), artifact
+
+
+def convergence_epoch(c: Curve, tolerance: float = 0.05) -> float:
+    """First epoch from which the mean curve stays within ``tolerance`` x (its range) of its final
+    level (the mean of its last 10 % of epochs). NaN for an empty curve."""
+    if c.epochs.size == 0:
+        return math.nan
+    tail = max(1, c.epochs.size // 10)
+    final = float(np.mean(c.mean[-tail:]))
+    span = float(np.max(c.mean) - np.min(c.mean))
+    if span == 0.0:
+        return float(c.epochs[0])
+    inside = np.abs(c.mean - final) <= tolerance * span
+    # The last epoch from which every later point is inside.
+    outside = np.flatnonzero(~inside)
+    first = 0 if outside.size == 0 else int(outside[-1]) + 1
+    return float(c.epochs[min(first, c.epochs.size - 1)])
+
+
+# ---------------------------------------------------------------------------------- renderers
+def render_curves(ctx: Context) -> Rendered:
+    """Figs. 4 and 7: return per epoch (mean and band over seeds), one panel per dataset size."""
+    settings = ctx.exp.settings(ctx.profile)
+    panels = []
+    conv_rows: list[list[str]] = []
+    curves_by: dict[tuple[str, float], Curve] = {}
+    for s in settings:
+        items = []
+        for algo in ctx.exp.algos:
+            c = curve(_label(algo), ctx.runs(algo, s), "return_avg")
+            items.append((algo, c))
+            curves_by[(algo, s.fraction)] = c
+            if c.n:
+                conv_rows.append(
+                    [
+                        _label(algo),
+                        f"{100 * s.fraction:g} %",
+                        f"{c.mean[-1]:.4f}",
+                        f"{float(np.max(c.mean)):.4f}",
+                        f"{convergence_epoch(c):g}",
+                    ]
+                )
+        panels.append(CurvePanel(f"{s.scenario}, {100 * s.fraction:g} % dataset, P_risk = {s.risk_penalty:g}", items))
+    figure = curves_figure(panels, ylabel="average test return / 1000", suptitle=f"{ctx.exp.paper} (ours)")
+    image, fig_artifact = _figure(
+        ctx,
+        figure,
+        f"{ctx.exp.paper} (ours): average test return over {ctx.profile.eval_episodes} test "
+        "episodes after each epoch, divided by 1000; mean over seeds with its 95 % bootstrap band.",
+    )
+    extra = ("fraction",) if len(settings) > 1 else ()
+    table, table_artifacts = _summary_table(ctx, settings, extra)
+    blocks: list[rp.Block] = [
+        image,
+        table,
+        rp.Table(
+            ["algorithm", "dataset", "final return", "best return", "converged at epoch"],
+            conv_rows,
+            caption="Convergence of the mean curve: the first epoch from which it stays within 5 % of its range "
+            "of its final level (mean of the last 10 % of epochs).",
+        ),
+    ]
+    blocks += _curve_comparison(ctx, settings, curves_by)
+    return Rendered(blocks, [fig_artifact, *table_artifacts], rp.markdown_table(table.columns, table.rows))
+
+
+def _curve_comparison(
+    ctx: Context, settings: Sequence[Setting], curves: dict[tuple[str, float], Curve]
+) -> list[rp.Block]:
+    items: list[str] = []
+    summary = ctx.summary()
+    if any(a in CENTRAL_OF.values() for a in ctx.exp.algos):  # Fig. 7: each pair of training styles
+        for s in settings:
+            for ind, cen in CENTRAL_OF.items():
+                e_ind = _est(_find(summary, ind, s), "return_avg")
+                e_cen = _est(_find(summary, cen, s), "return_avg")
+                if e_ind.n and e_cen.n:
+                    items.append(
+                        f"{100 * s.fraction:g} %: {_label(cen)} minus {_label(ind)} final return: "
+                        f"{e_cen.mean - e_ind.mean:+.4f}"
+                    )
+    else:  # Fig. 4: conservative against non-conservative independent learners
+        s = settings[0]
+        finals = {a: _est(_find(summary, a, s), "return_avg") for a in ctx.exp.algos}
+        conservative = [a for a in ctx.exp.algos if a not in PLAIN_INDEPENDENT]
+        cons = [a for a in conservative if finals[a].n]
+        base = [a for a in PLAIN_INDEPENDENT if a in finals and finals[a].n]
+        if cons and base:
+            worst_cons = min(cons, key=lambda a: finals[a].mean)
+            best_base = max(base, key=lambda a: finals[a].mean)
+            gap = finals[worst_cons].mean - finals[best_base].mean
+            items.append(
+                f"Final return of the weakest conservative algorithm ({_label(worst_cons)}) minus that of the best "
+                f"non-conservative one ({_label(best_base)}): {gap:+.4f} (the paper: positive, the non-conservative "
+                "ones fail)."
+            )
+        # The quantile learners first: the paper's claim names them first.
+        quantile_first = [a for a in conservative if a in CONSERVATIVE_QUANTILE_INDEPENDENT]
+        for a in quantile_first + [a for a in conservative if a not in quantile_first]:
+            c = curves.get((a, s.fraction))
+            if c is not None and c.n:
+                items.append(
+                    f"{_label(a)} converges at epoch {convergence_epoch(c):g} by our measure "
+                    f"(the paper: about 30 for MA-CIQR and MA-CIQR-CVaR, slower for MA-CIQL)."
+                )
+    if not items:
+        return []
+    return [rp.Para("Our numbers for the paper's claims (computed, not tuned):"), rp.Bullets(items)]
+
+
+def render_tradeoff(ctx: Context) -> Rendered:
+    """Figs. 5 and 8: sum-AoI against sum-power over the lambda sweep, with the idle point that the
+    experiment's idle cell measured."""
+    settings = ctx.exp.settings(ctx.profile)
+    summary = ctx.summary()
+    series = []
+    for algo in ctx.exp.algos:
+        points = []
+        for s in settings:
+            row = _find(summary, algo, s)
+            if row is not None:
+                points.append(TradeoffPoint(s.power_weight, _est(row, "sum_power_w"), _est(row, "sum_aoi")))
+        series.append((algo, _label(algo), points))
+    env = resolve(settings[0].scenario)
+    idle = ctx.idle_point(settings[0].scenario)
+    figure = tradeoff_figure(series, idle=idle, title=f"{ctx.exp.paper} (ours): {ctx.exp.title}")
+    image, fig_artifact = _figure(
+        ctx,
+        figure,
+        f"{ctx.exp.paper} (ours): time-averaged sum-AoI against sum-power (W) of the final "
+        "policies, one point per lambda (mean over seeds, 95 % bootstrap intervals as error bars); the star "
+        "is the idle point.",
+    )
+    table, table_artifacts = _summary_table(ctx, settings, ("power_weight", "risk_penalty"))
+    # Which algorithm has the best average return (the objective the reward weighs) at each lambda.
+    wins: dict[str, int] = {}
+    for s in settings:
+        cands = [(a, _est(_find(summary, a, s), "return_avg")) for a in ctx.exp.algos]
+        cands = [(a, e) for a, e in cands if e.n]
+        if cands:
+            best = max(cands, key=lambda ae: ae[1].mean)[0]
+            wins[best] = wins.get(best, 0) + 1
+    items = [f"Best average return at {n} of {len(settings)} lambda values: {_label(a)}" for a, n in wins.items()]
+    m = env.n_devices
+    if idle is None:
+        items.append("Idle point: not measured (its idle cell has not finished).")
+    else:
+        items.append(
+            f"Idle point measured on the test episodes: sum-power {idle[0]:g} W, sum-AoI {idle[1]:.1f}. The paper "
+            f"describes it as the maximum AoI, M x A_max = {m * env.aoi_max}; ours is lower because every episode "
+            f"starts with AoI 1 and lasts {env.episode_length} steps, so the time-averaged sum-AoI of never serving "
+            f"is M x mean(min(t + 1, A_max)) = {idle[1]:.1f}."
+        )
+    pairs = [(ind, CENTRAL_OF[ind]) for ind in ctx.exp.algos if CENTRAL_OF.get(ind) in ctx.exp.algos]
+    for ind, cen in pairs:  # Fig. 8: each pair of training styles
+        diffs = [
+            _est(_find(summary, cen, s), "return_avg").mean - _est(_find(summary, ind, s), "return_avg").mean
+            for s in settings
+        ]
+        diffs = [d for d in diffs if not math.isnan(d)]
+        if diffs:
+            items.append(
+                f"{_label(cen)} minus {_label(ind)} average return, mean over lambda: {float(np.mean(diffs)):+.4f}"
+            )
+    blocks: list[rp.Block] = [
+        image,
+        table,
+        rp.Para("Our numbers for the paper's claims (computed, not tuned):"),
+        rp.Bullets(items),
+    ]
+    return Rendered(blocks, [fig_artifact, *table_artifacts], rp.markdown_table(table.columns, table.rows))
+
+
+def render_trajectories(ctx: Context) -> Rendered:
+    """Fig. 6: the first test episode of the seed-0 policies, as their cells recorded it
+    (``trajectory.npz``)."""
+    from riskmarl.evaluate import TEST_SEED
+
+    s = ctx.exp.settings(ctx.profile)[0]
+    env = resolve(s.scenario, power_weight=s.power_weight, risk_penalty=s.risk_penalty)
+    panels = []
+    items = []
+    for algo in ctx.exp.algos:
+        cell = next((c for c in ctx.cells if c.algo == algo and c.seed == 0), None)
+        path = run_dir_of(ctx.out, cell) / TRAJECTORY_FILE if cell is not None else None
+        if path is None or not path.is_file():
+            items.append(f"{_label(algo)}: no finished seed-0 policy")
+            continue
+        with np.load(path) as data:
+            positions, in_risk = data["positions"], data["in_risk_region"]  # [T + 1, I, 2], [T, I]
+        steps_in = int(in_risk.any(axis=1).sum())
+        panels.append(
+            TrajectoryPanel(
+                f"{_label(algo)} (seed 0): {steps_in} of {in_risk.shape[0]} steps in the risk region", positions
+            )
+        )
+    blocks: list[rp.Block] = []
+    artifacts: list[Artifact] = []
+    if panels:
+        image, fig_artifact = _figure(
+            ctx,
+            trajectories_figure(env, panels, suptitle=f"{ctx.exp.paper} (ours)"),
+            f"{ctx.exp.paper} (ours): the first test episode (seed {TEST_SEED}) of "
+            "each seed-0 policy; shaded: risk region, crosses: devices, circle: start, square: end.",
+        )
+        blocks.append(image)
+        artifacts.append(fig_artifact)
+    table, table_artifacts = _summary_table(ctx, [s])
+    artifacts += table_artifacts
+    blocks.append(table)
+    summary = ctx.summary()
+    neutral, averse = ctx.exp.algos[0], ctx.exp.algos[1]
+    a, b = _est(_find(summary, neutral, s), "violations_pct"), _est(_find(summary, averse, s), "violations_pct")
+    if a.n and b.n:
+        items.append(
+            f"Violations (time steps with a UAV in the risk region, over all test episodes and seeds): "
+            f"{_label(neutral)} {a.format(2, ' %')}, {_label(averse)} {b.format(2, ' %')}; difference "
+            f"{b.mean - a.mean:+.2f} points (the paper: the CVaR policy avoids the region)."
+        )
+    if items:
+        blocks += [rp.Para("Our numbers for the paper's claims (computed, not tuned):"), rp.Bullets(items)]
+    return Rendered(blocks, artifacts, rp.markdown_table(table.columns, table.rows))
+
+
+def render_table3(ctx: Context) -> Rendered:
+    """Table III: ours (mean ± CI over seeds) beside the paper's values, with the differences."""
+    s = ctx.exp.settings(ctx.profile)[0]
+    summary = ctx.summary()
+    algos = [BEHAVIOUR_ALGO, *ctx.exp.algos]
+    columns = [
+        "algorithm",
+        "average return",
+        "paper",
+        "Δ",
+        "CVaR_0.15 return",
+        "paper",
+        "Δ",
+        "violations %",
+        "paper",
+        "Δ",
+        "n",
+    ]
+    md_rows: list[list[str]] = []
+    csv_rows: list[dict[str, Any]] = []
+    diffs: list[str] = []
+    metrics = ("return_avg", "return_cvar", "violations_pct")
+    for algo in algos:
+        row = _find(summary, algo, s)
+        paper = PAPER_TABLE3[algo]
+        cells_md = [_label(algo)]
+        record: dict[str, Any] = {"algorithm": _label(algo), "algo": algo, "n": row["n"] if row else 0}
+        for metric, published, digits in zip(metrics, paper, (4, 4, 2), strict=True):
+            est = _est(row, metric)
+            delta = est.mean - published
+            cells_md += [est.format(digits), f"{published:.{digits}f}", f"{delta:+.{digits}f}" if est.n else "n/a"]
+            record.update(
+                {
+                    f"{metric}_mean": est.mean,
+                    f"{metric}_ci_low": est.low,
+                    f"{metric}_ci_high": est.high,
+                    f"{metric}_paper": published,
+                    f"{metric}_diff": delta,
+                }
+            )
+            if est.n:
+                inside = "inside" if est.contains(published) else "outside"
+                rel = 100.0 * delta / abs(published) if published else math.nan
+                ci = f"; the paper's value is {inside} our 95 % interval" if est.n >= 2 else ""
+                diffs.append(
+                    f"{_label(algo)}, {metric}: ours {est.mean:.4g}, paper {published:.4g}, "
+                    f"difference {delta:+.4g} ({rel:+.0f} % of the paper's){ci}"
+                )
+        cells_md.append(str(record["n"]))
+        md_rows.append(cells_md)
+        csv_rows.append(record)
+    text = rp.markdown_table(columns, md_rows)
+    artifacts: list[Artifact] = [
+        CsvArtifact(f"{ctx.folder}/table3.csv", csv_rows),
+        TextArtifact(f"{ctx.folder}/table3.md", text + "\n"),
+    ]
+    ours_order = sorted(
+        (a for a in algos if _find(summary, a, s)), key=lambda a: -_est(_find(summary, a, s), "return_avg").mean
+    )
+    paper_order = sorted(algos, key=lambda a: -PAPER_TABLE3[a][0])
+    blocks: list[rp.Block] = [
+        rp.Table(
+            columns,
+            md_rows,
+            caption="Table III, ours (mean ± half-width of the 95 % bootstrap interval over "
+            "training seeds; the online MA-DQN row is the one behaviour policy that collected the dataset, "
+            "so it has no interval) beside the paper's values; Δ = ours - paper. Also in `table3/table3.csv`.",
+        ),
+        rp.Para("Where our results differ from the paper's, and by how much:"),
+        rp.Bullets(diffs),
+        rp.Para(
+            "Ranking by average return, ours: "
+            + " > ".join(_label(a) for a in ours_order)
+            + "; the paper's: "
+            + " > ".join(_label(a) for a in paper_order)
+            + "."
+        ),
+    ]
+    return Rendered(blocks, artifacts, text)
+
+
+#: The renderers by :attr:`Experiment.renderer`.
+RENDERERS: dict[str, Callable[[Context], Rendered]] = {
+    "curves": render_curves,
+    "tradeoff": render_tradeoff,
+    "trajectories": render_trajectories,
+    "table3": render_table3,
+}
+
+
+__all__ = [
+    "GROUP_KEYS",
+    "METRICS",
+    "RENDERERS",
+    "TITLE",
+    "Artifact",
+    "Context",
+    "CsvArtifact",
+    "FigureArtifact",
+    "Rendered",
+    "Report",
+    "Section",
+    "TextArtifact",
+    "context",
+    "convergence_epoch",
+    "render_curves",
+    "render_report",
+    "render_table3",
+    "render_tradeoff",
+    "render_trajectories",
+    "report_blocks",
+]
