@@ -13,6 +13,7 @@ import dataclasses
 import inspect
 import itertools
 import json
+import math
 import textwrap
 import types
 import typing
@@ -52,6 +53,22 @@ def parse_bool(text: str) -> bool:
     raise argparse.ArgumentTypeError(f"{text!r} is not a boolean; allowed: true or false")
 
 
+def parse_int(text: str) -> int:
+    """An integer flag: ``12``, or an integral number in exponent form such as ``1e6``, so that
+    a huge value like ``1e20`` reaches the field's range check (one line) instead of argparse."""
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not math.isfinite(value) or not value.is_integer():
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer")
+    return int(value)
+
+
 def _parse_json(text: str) -> Any:
     try:
         return json.loads(text)
@@ -71,9 +88,14 @@ def converter(annotation: Any) -> tuple[Any, list[Any] | None]:
             return converter(args[0])
     if annotation is bool:
         return parse_bool, None
-    if annotation in (int, float, str):
+    if annotation is int:
+        return parse_int, None
+    if annotation in (float, str):
         return annotation, None
     return _parse_json, None
+
+
+_TYPE_NAMES: dict[Any, str] = {parse_int: "int", parse_bool: "bool", _parse_json: "JSON"}
 
 
 def parse_value(cls: type, name: str, text: str) -> Any:
@@ -89,7 +111,8 @@ def parse_value(cls: type, name: str, text: str) -> Any:
     try:
         value = conv(text)
     except (argparse.ArgumentTypeError, ValueError) as exc:
-        raise ConfigError(f"{name}: {text!r} cannot be read as {getattr(conv, '__name__', conv)} ({exc})") from None
+        what = _TYPE_NAMES.get(conv, getattr(conv, "__name__", str(conv)))
+        raise ConfigError(f"{name}: {text!r} cannot be read as {what} ({exc})") from None
     if choices is not None and value not in choices:
         raise ConfigError(f"{name}: {value!r} is not allowed; allowed: {', '.join(map(str, choices))}")
     return value

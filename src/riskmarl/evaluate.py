@@ -18,6 +18,11 @@ Metrics (:func:`evaluate_policy`, ``docs/training.md``):
 * ``mean_aoi`` (the mean AoI over devices), ``sum_aoi`` (M times it), ``sum_power_w`` (the sum of
   the served devices' transmit powers in watts) and ``sum_power`` (lambda times it), each averaged
   over all test time steps.
+
+Memory: a rollout keeps every step of every episode, so ``episodes`` is bounded by
+:func:`max_test_episodes`, what fits in :data:`MAX_ROLLOUT_BYTES` (2 GiB) at
+:func:`episode_bytes` per episode (24 kB for paper-2uav: at most 89,000 episodes, 79,000 with
+recorded positions; the paper evaluates 100).
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from riskmarl.errors import ConfigError
 from riskmarl.nets import AgentMLP, BatchedLinear
 from riskmarl.policy import QPolicy
 from riskmarl.risk import empirical_cvar, greedy_actions
-from riskmarl.validation import check_seed
+from riskmarl.validation import check_int, check_seed
 
 #: Environment seed of test episode 0; episode b uses TEST_SEED + b.
 TEST_SEED = 1_000_000_000
@@ -45,7 +50,45 @@ RETURN_SCALE = 1000.0
 #: The keys of :func:`evaluate_policy`'s result, in the order of ``metrics.csv``.
 METRIC_KEYS = ("return_avg", "return_cvar", "violations_pct", "mean_aoi", "sum_aoi", "sum_power_w", "sum_power")
 
+#: Memory one rollout may take (its records, the environment and the actor's activations): 2 GiB.
+MAX_ROLLOUT_BYTES = 2 * 2**30
+#: Hidden width assumed for an actor given as a plain callable (the published networks' 256).
+DEFAULT_WIDTH = 256
+
 ActFn = Callable[[np.ndarray], np.ndarray]
+
+
+def memory_text(n_bytes: float) -> str:
+    """``n_bytes`` in readable units (``"1.5 GiB"``)."""
+    value = float(n_bytes)
+    for unit in ("bytes", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if value < 1024 or unit == "PiB":
+            return f"{value:.0f} {unit}" if unit == "bytes" else f"{value:.3g} {unit}"
+        value /= 1024
+    raise AssertionError("unreachable")
+
+
+def episode_bytes(env_config: EnvConfig, record_positions: bool = False, width: int = DEFAULT_WIDTH) -> int:
+    """Memory one test episode of :func:`rollout` takes, in bytes (an upper estimate).
+
+    Per step ``T``: six float64 records and, per UAV, two bools and the int64 action (plus, with
+    ``record_positions``, the int64 cell); per episode: the environment's state and a few float32
+    observations, and the actor's activations (float32 ``[I, width]`` twice, the ``[I, A]`` scores).
+    That working set counts three times: the step's temporaries and the allocator's slack (measured
+    peak memory of paper-2uav and paper-3uav rollouts: 1.6 to 2.3 times the working set).
+    """
+    t, i, s, m = env_config.episode_length, env_config.n_uavs, env_config.state_dim, env_config.n_devices
+    records = t * (6 * 8 + i * (1 + 1 + 8))
+    if record_positions:
+        records += (t + 1) * i * 2 * 8
+    environment = 3 * i * 2 * 8 + 2 * (m + 1) * 8 + 6 * s * 4 + 16 * 8
+    actor = i * (2 * width + 2 * env_config.n_actions) * 4
+    return records + 3 * (environment + actor)
+
+
+def max_test_episodes(env_config: EnvConfig, record_positions: bool = False, width: int = DEFAULT_WIDTH) -> int:
+    """The most test episodes one rollout may run: :data:`MAX_ROLLOUT_BYTES` / :func:`episode_bytes`."""
+    return max(1, MAX_ROLLOUT_BYTES // episode_bytes(env_config, record_positions, width))
 
 
 class GreedyActor:
@@ -155,10 +198,28 @@ class Rollout:
         }
 
 
-def _check_episodes_seed(episodes: Any, seed: Any) -> None:
-    if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 1:
-        raise ConfigError(f"episodes: {episodes!r} is not allowed; allowed: an integer >= 1")
-    check_seed("seed", seed, int(episodes))
+def _width(act: object) -> int:
+    net = act.net if isinstance(act, QPolicy) else act
+    if isinstance(net, AgentMLP):
+        return max((*net.spec.hidden, net.spec.n_actions * net.spec.n_quantiles))
+    return DEFAULT_WIDTH
+
+
+def check_episodes(
+    episodes: Any, env_config: EnvConfig, record_positions: bool = False, width: int = DEFAULT_WIDTH
+) -> int:
+    """``episodes`` must be an integer in ``[1, max_test_episodes(...)]``; returns it as an ``int``."""
+    if isinstance(episodes, np.integer):
+        episodes = int(episodes)
+    check_int("episodes", episodes, 1)
+    high = max_test_episodes(env_config, record_positions, width)
+    if episodes > high:
+        need = episodes * episode_bytes(env_config, record_positions, width)
+        raise ConfigError(
+            f"episodes: {episodes} test episodes need about {memory_text(need)} of memory; allowed: an integer "
+            f"in [1, {high}] (at most {memory_text(MAX_ROLLOUT_BYTES)} for a rollout)"
+        )
+    return int(episodes)
 
 
 def rollout(
@@ -172,9 +233,11 @@ def rollout(
 
     ``act`` maps observations ``[E, S]`` to joint actions ``[E, I]`` (a network or a
     :class:`QPolicy` is wrapped in a :class:`GreedyActor`). ``record_positions`` also keeps the
-    UAVs' cells at every step (for trajectory plots such as the paper's Fig. 6).
+    UAVs' cells at every step (for trajectory plots such as the paper's Fig. 6). ``episodes`` is
+    checked before anything is built: at most :func:`max_test_episodes` (memory).
     """
-    _check_episodes_seed(episodes, seed)
+    episodes = check_episodes(episodes, env_config, record_positions, _width(act))
+    check_seed("seed", seed, episodes)
     act_fn = as_act_fn(act)
     env = make_vector(env_config, num_envs=int(episodes), autoreset=False)
     obs, _ = env.reset(seed=int(seed))
@@ -234,12 +297,17 @@ def evaluate_policy(
 
 __all__ = [
     "CVAR_LEVEL",
+    "MAX_ROLLOUT_BYTES",
     "METRIC_KEYS",
     "RETURN_SCALE",
     "TEST_SEED",
     "GreedyActor",
     "Rollout",
     "as_act_fn",
+    "check_episodes",
+    "episode_bytes",
     "evaluate_policy",
+    "max_test_episodes",
+    "memory_text",
     "rollout",
 ]

@@ -12,6 +12,7 @@ With quantile midpoints at xi (2 j - 1) / (2 N) this mean is the CVaR_xi estimat
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,30 @@ class QPolicy:
         save_policy(path, self.net, self.env_config, self.risk_level, self.meta)
 
 
+def policy_blob(
+    net: AgentMLP, env_config: EnvConfig, risk_level: float = 1.0, meta: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The dict a policy file holds (see the module docstring)."""
+    return {
+        "format": POLICY_FORMAT,
+        "version": POLICY_VERSION,
+        "net": net.spec.to_dict(),
+        "risk_level": float(risk_level),
+        "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()},
+        "env_config": env_config.to_dict(),
+        "meta": dict(meta or {}),
+    }
+
+
+def policy_bytes(
+    net: AgentMLP, env_config: EnvConfig, risk_level: float = 1.0, meta: dict[str, Any] | None = None
+) -> bytes:
+    """The bytes of a policy file, serialised in memory (for a writer that places them itself)."""
+    buf = io.BytesIO()
+    torch.save(policy_blob(net, env_config, risk_level, meta), buf)
+    return buf.getvalue()
+
+
 def save_policy(
     path: str | os.PathLike[str],
     net: AgentMLP,
@@ -56,18 +81,29 @@ def save_policy(
     risk_level: float = 1.0,
     meta: dict[str, Any] | None = None,
 ) -> None:
-    atomic_torch_save(
-        {
-            "format": POLICY_FORMAT,
-            "version": POLICY_VERSION,
-            "net": net.spec.to_dict(),
-            "risk_level": float(risk_level),
-            "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()},
-            "env_config": env_config.to_dict(),
-            "meta": dict(meta or {}),
-        },
-        path,
-    )
+    """Write a policy file atomically (:func:`riskmarl.io.atomic_torch_save`)."""
+    atomic_torch_save(policy_blob(net, env_config, risk_level, meta), path)
+
+
+def _load_weights_only(path: Path, what: str) -> Any:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such {what}")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # unpickling errors, truncated files, foreign pickles
+        raise CheckpointError(f"{path}: not a riskmarl {what} ({type(exc).__name__}: {str(exc)[:120]})") from None
+
+
+def read_format_tag(path: str | os.PathLike[str], what: str = "policy file or checkpoint") -> str | None:
+    """The ``"format"`` tag of a riskmarl file (``riskmarl-policy``, ``riskmarl-checkpoint``, ...).
+
+    Loads with ``torch.load(weights_only=True)``; ``None`` when the file holds no dict with a
+    string tag. A missing or unreadable file raises :class:`CheckpointError` naming ``what`` it
+    should have been.
+    """
+    blob = _load_weights_only(Path(path), what)
+    tag = blob.get("format") if isinstance(blob, dict) else None
+    return tag if isinstance(tag, str) else None
 
 
 def load_tagged(path: str | os.PathLike[str], fmt: str, version: int, what: str) -> dict[str, Any]:
@@ -78,17 +114,12 @@ def load_tagged(path: str | os.PathLike[str], fmt: str, version: int, what: str)
     should have been.
     """
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such {what}")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # unpickling errors, truncated files, foreign pickles
-        raise CheckpointError(f"{path}: not a riskmarl {what} ({type(exc).__name__}: {str(exc)[:120]})") from None
+    blob = _load_weights_only(path, what)
     if not isinstance(blob, dict) or blob.get("format") != fmt:
         found = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
-        raise CheckpointError(f"{path}: format: expected {fmt!r}, found {found!r}")
+        raise CheckpointError(f"{path}: format: expected {fmt!r}, found {repr(found)[:100]}")
     if blob.get("version") != version:
-        raise CheckpointError(f"{path}: version: expected {version}, found {blob.get('version')!r}")
+        raise CheckpointError(f"{path}: version: expected {version}, found {repr(blob.get('version'))[:100]}")
     return blob
 
 

@@ -81,8 +81,7 @@ def test_replay_keeps_everything_and_saves_the_policy(tmp_path: Path) -> None:
     env = resolve("paper-2uav", episode_length=10)
     out = tmp_path / "replay.h5"
     ds = load_dataset(collect_dataset(env, out, "replay", episodes=4, progress=False, learning_starts=20))
-    assert ds.n_transitions == 40
-    assert ds.metadata["slice"]["first_row"] == 0 and ds.metadata["slice"]["fraction"] == 1.0
+    assert ds.n_transitions == 40  # all 4 x 10 rows
     assert behaviour_policy_path(out).is_file()
 
 

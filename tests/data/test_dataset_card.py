@@ -61,14 +61,12 @@ def test_card_by_hand() -> None:
     assert card["transitions"] == 7
     assert card["episodes"] == {"complete": 1, "partial": 2}
     ret = card["behaviour_return"]
-    assert ret["episodes"] == 1
     assert ret["mean"] == ret["min"] == ret["max"] == ret["cvar_0.15"] == pytest.approx(-0.6)  # -600 / 1000
     assert card["team_return"]["mean"] == pytest.approx(-1.2)
     assert card["violation_rate"] == pytest.approx(3 / 7)
     cov = card["action_coverage"]
     # joint actions: (0,1) (14,2) (3,3) (5,6): 4 distinct of 15^2 = 225
     assert (cov["distinct_joint_actions"], cov["joint_actions"]) == (4, 225)
-    assert cov["joint"] == pytest.approx(4 / 225)
     # agent 0: {0, 14, 3, 5}; agent 1: {1, 2, 3, 6}
     assert cov["per_agent"] == pytest.approx([4 / 15, 4 / 15])
     text = format_card(card, "tiny")

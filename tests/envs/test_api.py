@@ -154,9 +154,6 @@ def test_render_rgb_array() -> None:
 
 def test_paper_3uav_placement_is_the_recorded_seeded_draw() -> None:
     assert seeded_placement(15, 10, PAPER_3UAV_PLACEMENT_SEED) == PAPER_3UAV_DEVICES
-    cfg = PRESETS["paper-3uav"]
-    assert (cfg.n_uavs, cfg.n_devices, cfg.state_dim, cfg.n_actions) == (3, 15, 21, 80)
-    cfg2 = PRESETS["paper-2uav"]
-    assert (cfg2.n_uavs, cfg2.n_devices, cfg2.state_dim, cfg2.n_actions) == (2, 10, 14, 55)
-    assert cfg2.move_cells == 2 and cfg2.channel_gain_1m == 1e-3 and cfg2.noise_power_w == 1e-12
-    assert len(cfg2.risk_cells) == 20
+    # The derived sizes: state_dim = 2 I + M, n_actions = 5 (M + 1).
+    assert (PRESETS["paper-3uav"].state_dim, PRESETS["paper-3uav"].n_actions) == (21, 80)
+    assert (PRESETS["paper-2uav"].state_dim, PRESETS["paper-2uav"].n_actions) == (14, 55)

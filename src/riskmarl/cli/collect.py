@@ -9,9 +9,11 @@ from typing import Any
 from riskmarl.cli.common import add_scenario_arguments, scenario_from_args
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.data import BEHAVIOURS, behaviour_policy_path, collect_dataset, dataset_card, format_card, load_dataset
-from riskmarl.data.collect import DEFAULT_EPSILON
+from riskmarl.data.collect import DEFAULT_EPSILON, MAX_COLLECT_BYTES, max_collect_episodes
 from riskmarl.data.online_dqn import OnlineDQNConfig
+from riskmarl.envs import get_preset
 from riskmarl.errors import ConfigError
+from riskmarl.evaluate import memory_text
 
 DQN_PREFIX = "dqn-"
 
@@ -24,7 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "Run a behaviour policy in the grid world and write a slice of its transitions as an HDF5 "
             "dataset (Minari / D4RL array names), then print the dataset's card. The paper's datasets: "
             "--behaviour online-dqn --episodes 300 --fraction 0.16 (or 0.06) --start 0.5. The same seed "
-            "gives the same arrays, byte for byte. See docs/datasets.md."
+            "gives the same arrays, byte for byte. An existing dataset, or (online-dqn, replay) an existing "
+            "behaviour policy file FILE.policy.pt beside it, is refused unless --overwrite is given; the dataset "
+            "is written first, the policy second, so a failure leaves neither new file. See docs/datasets.md."
         ),
     )
     p.add_argument("--out", required=True, type=Path, help="dataset file to write (HDF5, e.g. data/d16.h5)")
@@ -38,7 +42,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "actions), expert / medium (epsilon-greedy rollouts of --policy) (default online-dqn)"
         ),
     )
-    p.add_argument("--episodes", type=int, default=300, help="episodes the behaviour policy runs (default 300)")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=300,
+        help=(
+            f"episodes the behaviour policy runs (default 300); the run is kept in memory, so at most "
+            f"{max_collect_episodes(get_preset('paper-2uav')):,} for paper-2uav ({memory_text(MAX_COLLECT_BYTES)})"
+        ),
+    )
     p.add_argument(
         "--fraction",
         type=float,
@@ -63,7 +75,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             + ")"
         ),
     )
-    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace --out, and the behaviour policy file beside it (FILE.policy.pt), if they exist",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_scenario_arguments(p)
     add_config_arguments(p, OnlineDQNConfig, "online DQN behaviour policy (online-dqn and replay)", prefix=DQN_PREFIX)
@@ -73,10 +89,21 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def run(args: argparse.Namespace) -> int:
     env = scenario_from_args(args)
     out: Path = args.out
-    if out.exists() and not args.overwrite:
-        raise ConfigError(f"--out: {out} exists; allowed: a new path, or pass --overwrite")
     if out.is_dir():
         raise ConfigError(f"--out: {out} is a folder; allowed: a file path such as {out / 'dataset.h5'}")
+    if out.exists() and not args.overwrite:
+        raise ConfigError(f"--out: {out} exists; allowed: a new path, or pass --overwrite")
+    if args.behaviour in ("online-dqn", "replay"):
+        policy = behaviour_policy_path(out)
+        if policy.is_dir():
+            raise ConfigError(
+                f"--out: the behaviour policy goes to {policy}, which is a folder; allowed: another --out path"
+            )
+        if policy.exists() and not args.overwrite:
+            raise ConfigError(
+                f"--out: the behaviour policy file {policy} (saved beside the dataset) exists; allowed: a new "
+                "--out path, or pass --overwrite to replace it too"
+            )
     options: dict[str, Any] = {}
     dqn = overrides_from_args(args, OnlineDQNConfig, prefix=DQN_PREFIX)
     if args.behaviour in ("online-dqn", "replay"):

@@ -10,6 +10,7 @@ from typing import Any
 
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.data import dataset_card, format_card, load_dataset
+from riskmarl.data.dataset import TEXT_LIMIT, printable
 from riskmarl.envs import PRESETS, EnvConfig, resolve
 
 
@@ -69,16 +70,28 @@ def run_check(args: argparse.Namespace) -> int:
     expected = resolve(args.scenario or "paper-2uav", **overrides) if args.scenario or overrides else None
     ds = load_dataset(args.file, expected_env=expected)
     against = f", matches scenario {args.scenario or 'paper-2uav'}" if expected is not None else ""
-    print(f"OK: {args.file}: {ds.n_transitions} transitions, sha256 {ds.metadata['sha256']}{against}")
+    print(f"OK: {printable(args.file, 4096)}: {ds.n_transitions} transitions, sha256 {ds.metadata['sha256']}{against}")
     return 0
 
 
+#: Lists of the JSON card longer than this are cut (with a note), like strings at TEXT_LIMIT.
+LIST_LIMIT = 1000
+
+
 def _json_ready(value: Any) -> Any:
-    """NaN (no complete episode) as null, so that the output is strict JSON."""
+    """NaN (no complete episode) as null, so that the output is strict JSON; strings longer than
+    TEXT_LIMIT and lists longer than LIST_LIMIT (from the file's metadata) cut, with a note of
+    their full length. ``json.dumps`` escapes control characters itself."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
+    if isinstance(value, str):
+        return value if len(value) <= TEXT_LIMIT else f"{value[:TEXT_LIMIT]}... [cut, {len(value)} characters in all]"
     if isinstance(value, dict):
-        return {k: _json_ready(v) for k, v in value.items()}
+        out = {_json_ready(str(k)): _json_ready(v) for k, v in list(value.items())[:LIST_LIMIT]}
+        if len(value) > LIST_LIMIT:
+            out["..."] = f"[cut, {len(value)} keys in all]"
+        return out
     if isinstance(value, list | tuple):
-        return [_json_ready(v) for v in value]
+        items = [_json_ready(v) for v in value[:LIST_LIMIT]]
+        return items + ([f"... [cut, {len(value)} items in all]"] if len(value) > LIST_LIMIT else [])
     return value

@@ -8,6 +8,7 @@ import numpy as np
 
 from riskmarl.cli.common import add_scenario_arguments, scenario_from_args
 from riskmarl.envs import VectorUAVEnv
+from riskmarl.validation import check_int, check_seed
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -23,11 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
+    check_int("--steps", args.steps, 1)
+    check_seed("--seed", args.seed)
     config = scenario_from_args(args)
-    if args.steps < 1:
-        from riskmarl.errors import ConfigError
-
-        raise ConfigError(f"--steps: {args.steps} is too small; allowed: an integer >= 1")
     env = VectorUAVEnv(config, num_envs=1)
     env.reset(seed=args.seed)
     rng = np.random.default_rng(args.seed)

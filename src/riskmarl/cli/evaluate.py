@@ -10,10 +10,16 @@ from typing import Any
 import numpy as np
 
 from riskmarl.configs import add_config_arguments, overrides_from_args
-from riskmarl.envs import EnvConfig
+from riskmarl.data.dataset import printable
+from riskmarl.envs import EnvConfig, get_preset
 from riskmarl.errors import CheckpointError, ConfigError
-from riskmarl.evaluate import METRIC_KEYS, TEST_SEED, rollout
-from riskmarl.policy import QPolicy, load_policy
+from riskmarl.evaluate import MAX_ROLLOUT_BYTES, METRIC_KEYS, TEST_SEED, max_test_episodes, memory_text, rollout
+from riskmarl.io import atomic_path
+from riskmarl.policy import POLICY_FORMAT, QPolicy, load_policy, read_format_tag
+
+#: The format tag of a training checkpoint (``riskmarl.learner.CHECKPOINT_FORMAT``, written here so
+#: that the learner is imported only for a checkpoint).
+CHECKPOINT_TAG = "riskmarl-checkpoint"
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -30,21 +36,34 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("path", metavar="PATH", help="run folder, policy file or checkpoint")
     p.add_argument(
-        "--episodes", type=int, default=1000, help="test episodes (default 1000; the per-epoch evaluation uses 100)"
+        "--episodes",
+        type=int,
+        default=1000,
+        help=(
+            "test episodes (default 1000; the per-epoch evaluation uses 100); at most what fits in "
+            f"{memory_text(MAX_ROLLOUT_BYTES)} of memory: {max_test_episodes(get_preset('paper-2uav')):,} for "
+            f"paper-2uav ({max_test_episodes(get_preset('paper-2uav'), True):,} with --save-rollout)"
+        ),
     )
     p.add_argument("--seed", type=int, default=TEST_SEED, help=f"seed of test episode 0 (default {TEST_SEED})")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument(
         "--save-rollout",
         metavar="FILE.npz",
-        help="also save per-episode returns and every step's UAV cells (for trajectory plots) to FILE.npz",
+        help=(
+            "also save per-episode returns and every step's UAV cells (for trajectory plots) to FILE.npz "
+            "(.npz is added when missing, as numpy does; the folder must exist; an existing file is replaced)"
+        ),
     )
     add_config_arguments(p, EnvConfig, "environment overrides (fields of EnvConfig; default: the policy's scenario)")
     p.set_defaults(func=run)
 
 
 def resolve_policy(path: str | Path) -> tuple[QPolicy, Path]:
-    """The policy stored at ``path``: a run folder's policy.pt, a policy file or a checkpoint."""
+    """The policy stored at ``path``: a run folder's policy.pt, a policy file or a checkpoint.
+
+    The file's format tag (:func:`riskmarl.policy.read_format_tag`) chooses the loader.
+    """
     p = Path(path)
     if p.is_dir():
         if not (p / "policy.pt").is_file():
@@ -54,14 +73,37 @@ def resolve_policy(path: str | Path) -> tuple[QPolicy, Path]:
         p = p / "policy.pt"
     if not p.exists():
         raise CheckpointError(f"{p}: no such file or folder")
-    try:
+    tag = read_format_tag(p)
+    if tag == POLICY_FORMAT:
         return load_policy(p), p
-    except CheckpointError as policy_error:
-        from riskmarl.learner import CHECKPOINT_FORMAT, policy_from_checkpoint
+    if tag == CHECKPOINT_TAG:
+        from riskmarl.learner import policy_from_checkpoint
 
-        if CHECKPOINT_FORMAT not in str(policy_error):
-            raise
         return policy_from_checkpoint(p), p
+    raise CheckpointError(
+        f"{p}: format: found {printable(repr(tag), 100)}; allowed: {POLICY_FORMAT!r} (a policy file) or "
+        f"{CHECKPOINT_TAG!r} (a training checkpoint)"
+    )
+
+
+def rollout_target(text: str) -> Path:
+    """The file ``--save-rollout TEXT`` writes, checked before the rollout runs.
+
+    ``.npz`` is appended when missing (numpy's rule for ``savez``); the folder must exist and the
+    target must not be a folder.
+    """
+    given = Path(text)
+    target = given if text.endswith(".npz") else Path(text + ".npz")
+    for path in (given, target):
+        if path.is_dir():
+            raise ConfigError(
+                f"--save-rollout: {path} is a folder; allowed: a file path such as {path / 'rollout.npz'}"
+            )
+    if not target.parent.is_dir():
+        raise ConfigError(
+            f"--save-rollout: the folder {target.parent} does not exist; allowed: a file in an existing folder"
+        )
+    return target
 
 
 def run(args: argparse.Namespace) -> int:
@@ -76,24 +118,29 @@ def run(args: argparse.Namespace) -> int:
             f"{env.n_actions} actions; the policy needs {policy.net.spec.n_agents}, {policy.net.spec.in_dim}, "
             f"{policy.net.spec.n_actions}"
         )
-    result = rollout(policy, env, episodes=args.episodes, seed=args.seed, record_positions=bool(args.save_rollout))
+    target = rollout_target(args.save_rollout) if args.save_rollout else None
+    result = rollout(policy, env, episodes=args.episodes, seed=args.seed, record_positions=target is not None)
     metrics = result.metrics()
-    if args.save_rollout:
+    if target is not None:
         assert result.positions is not None
-        np.savez_compressed(
-            args.save_rollout,
-            episode_returns=result.episode_returns(),
-            positions=result.positions,
-            actions=result.actions,
-            in_risk_region=result.in_risk_region,
-            seed=np.int64(args.seed),
-        )
+        with atomic_path(target) as tmp, open(tmp, "wb") as fh:  # a file object: numpy adds no suffix
+            np.savez_compressed(
+                fh,
+                episode_returns=result.episode_returns(),
+                positions=result.positions,
+                actions=result.actions,
+                in_risk_region=result.in_risk_region,
+                seed=np.int64(args.seed),
+            )
     info = {"policy": str(source), "episodes": args.episodes, "seed": args.seed, **policy.meta}
+    if target is not None:
+        info["rollout_file"] = str(target)
     if args.json:
         print(json.dumps({**info, **metrics}, indent=2, default=str))
         return 0
     shown = {k: v for k, v in policy.meta.items() if isinstance(v, str | int | float) and len(str(v)) <= 80}
-    print(f"policy: {source} ({', '.join(f'{k} {v}' for k, v in shown.items()) or 'no metadata'})")
+    details = ", ".join(f"{printable(k)} {printable(v)}" for k, v in shown.items())
+    print(f"policy: {source} ({details or 'no metadata'})")
     print(f"{args.episodes} test episodes, seeds {args.seed} .. {args.seed + args.episodes - 1}")
     labels = {
         "return_avg": "average return / 1000",
@@ -106,4 +153,6 @@ def run(args: argparse.Namespace) -> int:
     }
     for key in METRIC_KEYS:
         print(f"  {labels[key]:<32} {metrics[key]:.6g}")
+    if target is not None:
+        print(f"rollout saved to {target}")
     return 0

@@ -7,14 +7,17 @@ Public API (``docs/datasets.md`` is the user guide):
 - :func:`load_dataset` ``(path, expected_env=None)``: read and validate (raises
   :class:`~riskmarl.errors.DatasetError`); :func:`save_dataset` ``(dataset, path)``: atomic write.
 - :func:`collect_dataset` ``(env_config, out, behaviour="online-dqn", fraction=None, start=None,
-  episodes=300, seed=0, progress=True, **behaviour_options) -> Path``.
+  episodes=300, seed=0, progress=True, **behaviour_options) -> Path``: the dataset, then (online-dqn,
+  replay) the behaviour policy beside it, both atomically (a full disk raises
+  :class:`~riskmarl.errors.StorageError`, the previous files intact).
+- :func:`printable` ``(value, limit=200)``: a value from a file's metadata, escaped and cut for a terminal.
 - :func:`behaviour_policy_path` ``(dataset_path)``: where ``online-dqn`` saves its final networks.
 - :func:`dataset_card` / :func:`format_card`: the dataset's statistics.
 """
 
 from riskmarl.data.card import dataset_card, format_card
 from riskmarl.data.collect import BEHAVIOURS, behaviour_policy_path, collect_dataset, slice_rows
-from riskmarl.data.dataset import OfflineDataset, arrays_sha256, load_dataset, save_dataset
+from riskmarl.data.dataset import OfflineDataset, arrays_sha256, load_dataset, printable, save_dataset
 from riskmarl.data.online_dqn import OnlineDQNConfig
 
 __all__ = [
@@ -27,6 +30,7 @@ __all__ = [
     "dataset_card",
     "format_card",
     "load_dataset",
+    "printable",
     "save_dataset",
     "slice_rows",
 ]

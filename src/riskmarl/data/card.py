@@ -10,6 +10,10 @@ Definitions (the paper's, see ``docs/datasets.md``):
 - **violation rate**: the share of steps at which at least one UAV is in the risk region.
 - **action coverage**: the share of the ``n_actions ** I`` joint actions that occur at least once;
   ``per_agent`` gives each UAV's share of its ``n_actions`` actions.
+
+:func:`format_card` quotes metadata through :func:`riskmarl.data.dataset.printable`: control
+characters (terminal escape codes) are escaped and values longer than 200 characters are cut, with
+a note of their full length.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from riskmarl.data.dataset import OfflineDataset
+from riskmarl.data.dataset import OfflineDataset, printable
 
 #: The CVaR level of the card (the paper's Table III).
 CARD_CVAR_LEVEL = 0.15
@@ -57,7 +61,7 @@ def dataset_card(ds: OfflineDataset) -> dict[str, Any]:
     n_joint = n_actions**env.n_uavs
     per_agent = [int(np.unique(ds.actions[:, i]).size) for i in range(env.n_uavs)]
     meta = ds.metadata
-    behaviour = dict(meta.get("behaviour", {}))
+    behaviour = dict(meta.get("behaviour") or {})
     behaviour.pop("config", None)
     return {
         "transitions": ds.n_transitions,
@@ -72,7 +76,7 @@ def dataset_card(ds: OfflineDataset) -> dict[str, Any]:
             "episode_length": env.episode_length,
         },
         "behaviour": behaviour,
-        "behaviour_config": meta.get("behaviour", {}).get("config"),
+        "behaviour_config": (meta.get("behaviour") or {}).get("config"),
         "slice": meta.get("slice"),
         "seed": meta.get("seed"),
         "package_version": meta.get("package_version"),
@@ -92,25 +96,36 @@ def dataset_card(ds: OfflineDataset) -> dict[str, Any]:
     }
 
 
+def _num(value: Any, spec: str) -> str:
+    """A number from the metadata formatted with ``spec``; anything else as escaped, cut text."""
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return format(value, spec)
+    return printable(repr(value) if isinstance(value, str) else value)
+
+
 def format_card(card: dict[str, Any], title: str = "dataset") -> str:
-    """The card as readable text."""
+    """The card as readable text; every value from the file's metadata is escaped and cut (:func:`printable`)."""
     sc, ret, team, cov = card["scenario"], card["behaviour_return"], card["team_return"], card["action_coverage"]
     sl = card.get("slice") or {}
+    sl = sl if isinstance(sl, dict) else {}
     beh = card["behaviour"]
     lines = [
-        f"{title}",
+        f"{printable(title, 4096)}",
         f"  scenario        {sc['n_uavs']} UAVs, {sc['n_devices']} devices, state_dim {sc['state_dim']}, "
         f"{sc['n_actions']} actions per UAV, P_risk {sc['risk_penalty']:g}, lambda {sc['power_weight']:g}",
-        f"  behaviour       {beh.get('name')}"
-        + (f" (policy file {beh['policy_file']})" if beh.get("policy_file") else "")
-        + (f", epsilon {beh['epsilon']:g}" if "epsilon" in beh else ""),
-        f"  seed            {card.get('seed')}   package {card.get('package_version')}",
+        f"  behaviour       {printable(beh.get('name'))}"
+        + (f" (policy file {printable(beh['policy_file'])})" if beh.get("policy_file") else "")
+        + (f", epsilon {_num(beh['epsilon'], 'g')}" if "epsilon" in beh else ""),
+        f"  seed            {printable(card.get('seed'))}   package {printable(card.get('package_version'))}",
     ]
     if {"first_row", "n_rows", "total_transitions", "fraction", "start", "episodes"} <= set(sl):
+        first, n_rows = sl["first_row"], sl["n_rows"]
+        integers = all(isinstance(v, int) and not isinstance(v, bool) for v in (first, n_rows))
+        last = _num(first + n_rows - 1, "d") if integers else "?"
         lines.append(
-            f"  slice           rows {sl.get('first_row')} .. {sl.get('first_row', 0) + sl.get('n_rows', 0) - 1} of "
-            f"{sl.get('total_transitions')} (fraction {sl.get('fraction'):g}, start {sl.get('start'):g}, "
-            f"{sl.get('episodes')} episodes run)"
+            f"  slice           rows {_num(first, 'd')} .. {last} of {_num(sl['total_transitions'], 'd')} "
+            f"(fraction {_num(sl['fraction'], 'g')}, start {_num(sl['start'], 'g')}, "
+            f"{_num(sl['episodes'], 'd')} episodes run)"
         )
     lines += [
         f"  transitions     {card['transitions']}",
@@ -124,7 +139,7 @@ def format_card(card: dict[str, Any], title: str = "dataset") -> str:
         f"  mean AoI        {card['mean_aoi']:.3f}   mean lambda*sum P {card['mean_sum_power']:.4f}",
         f"  action coverage {100 * cov['joint']:.2f} % of joint actions ({cov['distinct_joint_actions']} of "
         f"{cov['joint_actions']}); per UAV " + ", ".join(f"{100 * c:.1f} %" for c in cov["per_agent"]),
-        f"  sha256          {card.get('sha256')}",
+        f"  sha256          {printable(card.get('sha256'))}",
     ]
     return "\n".join(lines)
 

@@ -15,6 +15,11 @@ Behaviours (``docs/datasets.md`` describes each):
 
 The rollouts that need no learning (random, expert, medium) step up to ``rollout_batch``
 episodes at once through the batched environment, with one forward pass per step for all of them.
+
+Files: the dataset is written first and the behaviour policy second, both atomically
+(:mod:`riskmarl.io`), with the policy's bytes on disk before the dataset is renamed into place, so
+a failure (a full disk, a kill) leaves neither new file and the previous ones intact. The whole
+run is kept in memory: ``episodes`` is bounded so that it needs at most :data:`MAX_COLLECT_BYTES`.
 """
 
 from __future__ import annotations
@@ -37,7 +42,9 @@ from riskmarl.data.dataset import FORMAT_NAME, FORMAT_VERSION, OfflineDataset, s
 from riskmarl.data.online_dqn import Experience, OnlineDQNConfig, run_online_dqn
 from riskmarl.envs import EnvConfig, VectorUAVEnv, resolve
 from riskmarl.errors import ConfigError
-from riskmarl.policy import QPolicy, load_policy, save_policy
+from riskmarl.evaluate import memory_text
+from riskmarl.io import atomic_path
+from riskmarl.policy import QPolicy, load_policy, policy_bytes
 from riskmarl.validation import check_int, check_number, check_seed
 
 Behaviour = Literal["online-dqn", "random", "expert", "medium", "replay"]
@@ -57,6 +64,41 @@ DEFAULT_EPSILON: dict[str, float] = {"expert": 0.05, "medium": 0.3}
 
 #: Episodes stepped at once by the batched rollouts (random, expert, medium).
 DEFAULT_ROLLOUT_BATCH = 1000
+
+#: Memory the run's transitions may take: 4 GiB. Each transition counts three times
+#: (:func:`transition_bytes`): the run's log, the dataset cut from it (at most all of it) and the
+#: temporaries of its validation (measured peak: 2.5 times). The paper's run (30,000 transitions of
+#: paper-2uav) takes 14 MB.
+MAX_COLLECT_BYTES = 4 * 2**30
+#: Copies of a transition counted against MAX_COLLECT_BYTES.
+COLLECT_COPIES = 3
+
+
+def transition_bytes(env_config: EnvConfig) -> int:
+    """Bytes of one logged transition: two float32 states, int64 actions, the reward, two flags
+    and the infos (two bool per UAV, five float32)."""
+    s, i = env_config.state_dim, env_config.n_uavs
+    return 2 * 4 * s + 8 * i + 4 + 2 + 2 * i + 5 * 4
+
+
+def max_collect_episodes(env_config: EnvConfig) -> int:
+    """The most episodes whose transitions (:data:`COLLECT_COPIES` copies) fit in :data:`MAX_COLLECT_BYTES`."""
+    per_episode = COLLECT_COPIES * transition_bytes(env_config) * env_config.episode_length
+    return max(1, MAX_COLLECT_BYTES // per_episode)
+
+
+def check_episodes(env_config: EnvConfig, episodes: Any) -> None:
+    """``episodes`` must be an integer in ``[1, max_collect_episodes(env_config)]`` (one line otherwise)."""
+    check_int("episodes", episodes, 1)
+    high = max_collect_episodes(env_config)
+    if episodes > high:
+        rows = episodes * env_config.episode_length
+        raise ConfigError(
+            f"episodes: {episodes} episodes of {env_config.episode_length} steps need about "
+            f"{memory_text(COLLECT_COPIES * rows * transition_bytes(env_config))} of memory for their {rows} "
+            "transitions; "
+            f"allowed: an integer in [1, {high}] (at most {memory_text(MAX_COLLECT_BYTES)} for a run)"
+        )
 
 
 def behaviour_policy_path(dataset_path: str | os.PathLike[str]) -> Path:
@@ -156,14 +198,16 @@ def collect_dataset(
 
     Args:
         env_config: the environment (a config, or a preset name such as ``"paper-2uav"``).
-        out: the dataset file to write (HDF5, written atomically; an existing file is replaced).
+        out: the dataset file to write (HDF5, written atomically; an existing file is replaced,
+            and so is an existing policy file beside it: the CLI refuses both without ``--overwrite``).
         behaviour: ``"online-dqn"`` (the paper's), ``"replay"``, ``"random"``, ``"expert"`` or
             ``"medium"`` (see the module docstring).
         fraction: share of all ``episodes x episode_length`` transitions kept, in (0, 1]
             (None: 0.16, or 1 for ``replay``).
         start: where the slice begins, as a share of all transitions, in [0, 1)
             (None: 0.5, or 0 for ``replay``, which accepts only the whole run).
-        episodes: episodes the behaviour policy runs.
+        episodes: episodes the behaviour policy runs, at most :func:`max_collect_episodes`
+            (the run is kept in memory).
         seed: seeds everything: network initialisation (``torch.manual_seed``), exploration and
             minibatches (``numpy.random.default_rng``) and the environment (episode ``e`` of the
             batched tiers uses ``seed + e``; the online run resets once with ``seed``). The same
@@ -177,14 +221,15 @@ def collect_dataset(
     Returns:
         The path of the dataset. With ``online-dqn`` and ``replay`` the final online networks are
         also saved at :func:`behaviour_policy_path` ``(out)`` and named in
-        ``metadata["behaviour"]["policy_file"]``.
+        ``metadata["behaviour"]["policy_file"]``; the dataset is written first, then the policy
+        (see the module docstring). A full disk raises :class:`~riskmarl.errors.StorageError`.
     """
     env = resolve(env_config) if isinstance(env_config, str) else env_config
     if not isinstance(env, EnvConfig):
         raise ConfigError(f"env_config: {env_config!r} is not an EnvConfig or a preset name")
     if behaviour not in BEHAVIOURS:
         raise ConfigError(f"behaviour: {behaviour!r} is not known; allowed: {', '.join(BEHAVIOURS)}")
-    check_int("episodes", episodes, 1)
+    check_episodes(env, episodes)
     check_seed("seed", seed, episodes)
     default_fraction, default_start = DEFAULT_SLICE[behaviour]
     if behaviour == "replay" and (fraction not in (None, 1.0) or start not in (None, 0.0)):
@@ -199,6 +244,7 @@ def collect_dataset(
     out = Path(out)
 
     behaviour_meta: dict[str, Any] = {"name": behaviour}
+    policy_file: tuple[Path, bytes] | None = None
     if behaviour in ("online-dqn", "replay"):
         config = _dqn_config(behaviour, behaviour_options)
         returns: list[float] = []
@@ -220,20 +266,15 @@ def collect_dataset(
             shared_minibatch=True,
             policy_file=policy_path.name,
         )
-        save_policy(
-            policy_path,
-            agents.policy_net(),
-            env,
-            1.0,
-            meta={
-                "source": "riskmarl collect (online-dqn behaviour policy)",
-                "label": "MA-DQN (online)",
-                "dataset": out.name,
-                "episodes": episodes,
-                "seed": seed,
-                "config": config.to_dict(),
-            },
-        )
+        meta = {
+            "source": "riskmarl collect (online-dqn behaviour policy)",
+            "label": "MA-DQN (online)",
+            "dataset": out.name,
+            "episodes": episodes,
+            "seed": seed,
+            "config": config.to_dict(),
+        }
+        policy_file = (policy_path, policy_bytes(agents.policy_net(), env, 1.0, meta))
     else:
         rollout_batch = behaviour_options.pop("rollout_batch", DEFAULT_ROLLOUT_BATCH)
         check_int("rollout_batch", rollout_batch, 1)
@@ -286,7 +327,25 @@ def collect_dataset(
         infos={name: arr[rows].copy() for name, arr in log.infos.items()},
         metadata=metadata,
     )
-    return save_dataset(dataset, out)
+    if policy_file is None:
+        return save_dataset(dataset, out)
+    return _save_dataset_and_policy(dataset, out, *policy_file)
+
+
+def _save_dataset_and_policy(dataset: OfflineDataset, out: Path, policy_path: Path, data: bytes) -> Path:
+    """The dataset first, then the policy, so that a failure leaves neither new file.
+
+    The policy's temporary is written and flushed before the dataset is written; the dataset is
+    renamed into place, then the policy. Only a failing rename of the policy (after the dataset's)
+    could leave the new dataset beside the old policy.
+    """
+    with atomic_path(policy_path) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        save_dataset(dataset, out)
+    return out
 
 
 def _dqn_config(behaviour: str, options: dict[str, Any]) -> OnlineDQNConfig:
@@ -346,11 +405,16 @@ def _no_more_options(behaviour: str, options: dict[str, Any], extra: list[str] |
 
 __all__ = [
     "BEHAVIOURS",
+    "COLLECT_COPIES",
     "DEFAULT_EPSILON",
     "DEFAULT_SLICE",
+    "MAX_COLLECT_BYTES",
     "Behaviour",
     "behaviour_policy_path",
+    "check_episodes",
     "collect_dataset",
+    "max_collect_episodes",
     "rollout",
     "slice_rows",
+    "transition_bytes",
 ]

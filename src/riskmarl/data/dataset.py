@@ -17,10 +17,13 @@ description)::
     attribute "metadata_sha256"  SHA-256 of the metadata JSON (catches a corrupted attribute)
 
 ``metadata["sha256"]`` is the SHA-256 over the arrays in the canonical byte order of
-:func:`arrays_sha256`. Files are written to a temporary name in the target folder and renamed into
-place (:func:`save_dataset`), so an interrupted writer never leaves a file under the final name.
+:func:`arrays_sha256`. Files are written atomically through :func:`riskmarl.io.atomic_path`
+(:func:`save_dataset`), so an interrupted writer never leaves a file under the final name, and a
+full disk raises :class:`~riskmarl.errors.StorageError` with the previous file intact.
 Loading (:func:`load_dataset`) validates everything and raises :class:`~riskmarl.errors.DatasetError`
-with one line ``FILE: FIELD: expected ..., found ...`` for the first problem found.
+with one line ``FILE: FIELD: expected ..., found ...`` for the first problem found. Every array
+must be stored in the file itself: external storage, virtual datasets and links to other files
+(which would make the loader read other local files) are refused.
 """
 
 from __future__ import annotations
@@ -28,7 +31,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -38,7 +40,9 @@ import h5py
 import numpy as np
 
 from riskmarl.envs import EnvConfig
-from riskmarl.errors import ConfigError, DatasetError
+from riskmarl.errors import DatasetError
+from riskmarl.io import atomic_path
+from riskmarl.validation import check_int
 
 FORMAT_NAME = "riskmarl-dataset"
 FORMAT_VERSION = 1
@@ -78,6 +82,23 @@ REQUIRED_METADATA = (
 )
 
 
+#: Longest text of a value a message or the card quotes from a file; longer ones are cut.
+TEXT_LIMIT = 200
+
+
+def printable(value: object, limit: int = TEXT_LIMIT) -> str:
+    """``value`` as one line of text safe for a terminal: control and other non-printable
+    characters (escape codes, bidi overrides, newlines) escaped as ``\\x1b``, ``\\u202e``, ...,
+    and text longer than ``limit`` cut, with a note of the full length."""
+    text = value if isinstance(value, str) else str(value)
+    full = len(text)
+    if full > limit:
+        text = text[:limit]
+    if not text.isprintable():
+        text = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in text)
+    return text if full <= limit else f"{text}... [cut, {full} characters in all]"
+
+
 @dataclass
 class OfflineDataset:
     """Arrays of ``T`` transitions plus their metadata (see the module docstring for the layout).
@@ -101,8 +122,8 @@ class OfflineDataset:
         """The environment the data was collected in (from ``metadata["env_config"]``)."""
         try:
             return EnvConfig.from_dict(self.metadata["env_config"])
-        except (ConfigError, KeyError, TypeError) as exc:
-            raise DatasetError(f"<dataset>: metadata.env_config: expected a valid EnvConfig, found {exc}") from None
+        except (ValueError, KeyError, TypeError, AttributeError) as exc:  # ConfigError is a ValueError
+            raise _fail("<dataset>", "metadata.env_config", "a valid EnvConfig", exc) from None
 
     @property
     def n_transitions(self) -> int:
@@ -180,7 +201,8 @@ def _metadata_json(metadata: dict[str, Any]) -> str:
 
 # ---------------------------------------------------------------------------------------- validation
 def _fail(source: str, field_name: str, expected: object, found: object) -> DatasetError:
-    text = f"{source}: {field_name}: expected {expected}, found {found}"
+    """One line; what came from the file (``found``) is escaped and cut (:func:`printable`)."""
+    text = f"{printable(source, 4096)}: {field_name}: expected {printable(expected)}, found {printable(found)}"
     return DatasetError(" ".join(text.split()))
 
 
@@ -200,15 +222,19 @@ def validate_dataset(ds: OfflineDataset, source: str = "<dataset>", expected_env
         raise _fail(source, "metadata.behaviour", "an object with a 'name'", repr(meta["behaviour"])[:80])
     if not isinstance(meta["slice"], dict):
         raise _fail(source, "metadata.slice", "an object", repr(meta["slice"])[:80])
+    if not isinstance(meta["env_config"], dict):
+        raise _fail(source, "metadata.env_config", "an object", repr(meta["env_config"]))
     try:
         env = EnvConfig.from_dict(meta["env_config"])
-    except (ConfigError, TypeError, AttributeError) as exc:
+    except (ValueError, TypeError, AttributeError, OverflowError) as exc:  # ConfigError is a ValueError
         raise _fail(source, "metadata.env_config", "a valid EnvConfig", exc) from None
 
     # -- arrays: present, dtypes and shapes that agree with each other and with the env ------------
     n_rows = meta["n_transitions"]
-    if isinstance(n_rows, bool) or not isinstance(n_rows, int) or n_rows < 1:
-        raise _fail(source, "metadata.n_transitions", "an integer >= 1", repr(n_rows))
+    try:
+        check_int("metadata.n_transitions", n_rows, 1)
+    except ValueError:
+        raise _fail(source, "metadata.n_transitions", "an integer >= 1", repr(n_rows)) from None
     dims = {"T": n_rows, "S": env.state_dim, "I": env.n_uavs}
     if not isinstance(ds.infos, dict):
         raise _fail(source, "infos", "a group of arrays", type(ds.infos).__name__)
@@ -286,43 +312,36 @@ def save_dataset(dataset: OfflineDataset, path: str | os.PathLike[str]) -> Path:
     """Write ``dataset`` to an HDF5 file atomically and return its path.
 
     The checksum ``metadata["sha256"]`` is (re)computed and the dataset validated first (a
-    :class:`DatasetError` names the problem). The file is written to a temporary name in the target
-    folder and renamed over ``path`` with :func:`os.replace` once complete and flushed to disk.
+    :class:`DatasetError` names the problem). The file is written through
+    :func:`riskmarl.io.atomic_path`: to a temporary name in the target folder, flushed to disk and
+    renamed over ``path``. A full disk raises :class:`~riskmarl.errors.StorageError` (one line) and
+    leaves an existing file at ``path`` as it was.
     """
     path = Path(path)
     dataset.metadata["sha256"] = arrays_sha256(dataset.arrays())
     dataset.metadata.setdefault("n_transitions", dataset.n_transitions)
     validate_dataset(dataset, str(path))
     text = _metadata_json(dataset.metadata)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        # libver v108: v2 object headers, whose metadata HDF5 protects with checksums.
-        with h5py.File(tmp, "w", libver=("v108", "latest")) as f:
-            f.attrs["format"] = np.bytes_(FORMAT_NAME)
-            f.attrs["metadata"] = np.bytes_(text.encode())
-            f.attrs["metadata_sha256"] = np.bytes_(hashlib.sha256(text.encode()).hexdigest().encode())
-            # No timestamps anywhere, so that the same data gives the same file bytes.
-            gcpl = h5py.h5p.create(h5py.h5p.GROUP_CREATE)
-            gcpl.set_obj_track_times(False)
-            h5py.h5g.create(f.id, b"infos", gcpl=gcpl)
-            for name, arr in dataset.arrays().items():
-                f.create_dataset(name, data=np.ascontiguousarray(arr), track_times=False)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the file the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path, durable=True) as tmp:
+        try:
+            _write_hdf5(tmp, dataset, text)
+        except OSError as exc:  # h5py's messages span lines; keep the errno for riskmarl.io
+            raise OSError(exc.errno, " ".join(str(exc.strerror or exc).split())[:160]) from None
     return path
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def _write_hdf5(tmp: Path, dataset: OfflineDataset, text: str) -> None:
+    # libver v108: v2 object headers, whose metadata HDF5 protects with checksums.
+    with h5py.File(tmp, "w", libver=("v108", "latest")) as f:
+        f.attrs["format"] = np.bytes_(FORMAT_NAME)
+        f.attrs["metadata"] = np.bytes_(text.encode())
+        f.attrs["metadata_sha256"] = np.bytes_(hashlib.sha256(text.encode()).hexdigest().encode())
+        # No timestamps anywhere, so that the same data gives the same file bytes.
+        gcpl = h5py.h5p.create(h5py.h5p.GROUP_CREATE)
+        gcpl.set_obj_track_times(False)
+        h5py.h5g.create(f.id, b"infos", gcpl=gcpl)
+        for name, arr in dataset.arrays().items():
+            f.create_dataset(name, data=np.ascontiguousarray(arr), track_times=False)
 
 
 def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | None = None) -> OfflineDataset:
@@ -332,8 +351,9 @@ def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | None = 
     agree with each other and with the stored env config (``state_dim = 2 I + M``, actions in
     ``[0, 5 (M + 1))``), no NaN or inf, positions and AoI in range, both checksums, and, with
     ``expected_env``, that the dataset was collected in that environment (every field equal).
-    Any failure, including unreadable or truncated files, raises :class:`DatasetError` with one line
-    ``FILE: FIELD: expected ..., found ...``.
+    Arrays must be stored in the file: external storage, virtual datasets and links (soft or to
+    other files) are refused before any data is read. Any failure, including unreadable or
+    truncated files, raises :class:`DatasetError` with one line ``FILE: FIELD: expected ..., found ...``.
     """
     source = str(path)
     path = Path(path)
@@ -343,12 +363,15 @@ def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | None = 
         with h5py.File(path, "r") as f:
             metadata = _read_metadata(f, source)
             arrays: dict[str, np.ndarray] = {}
+            _check_link(f, "infos", source)
             for name in [*MAIN_ARRAYS, *(f"infos/{k}" for k in INFO_ARRAYS)]:
+                _check_link(f, name, source)
                 if name not in f:
                     raise _fail(source, name, "an array", "missing")
                 node = f[name]
                 if not isinstance(node, h5py.Dataset):
                     raise _fail(source, name, "an array", type(node).__name__)
+                _check_stored_inside(node, name, source)
                 arrays[name] = np.asarray(node[()])
     except DatasetError:
         raise
@@ -368,6 +391,38 @@ def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | None = 
     return ds
 
 
+_INSIDE = "an array stored in the file"
+
+
+def _check_link(f: h5py.File, name: str, source: str) -> None:
+    """``name`` (if present) must be a hard link: soft links and links to other files are refused."""
+    link = f.get(name, default=None, getlink=True)
+    if link is None or isinstance(link, h5py.HardLink):
+        return
+    if isinstance(link, h5py.ExternalLink):
+        found = f"an external link to {link.path!r} in the file {link.filename!r}"
+    else:
+        found = f"a {type(link).__name__} to {getattr(link, 'path', '?')!r}"
+    what = "a group stored in the file" if name == "infos" else _INSIDE
+    raise _fail(source, name, what, f"{found} (links are refused)")
+
+
+def _check_stored_inside(node: h5py.Dataset, name: str, source: str) -> None:
+    """Refuse arrays whose data HDF5 would read from other files (before reading any)."""
+    if node.is_virtual:
+        files = sorted({str(vs.file_name) for vs in node.virtual_sources()})
+        found = f"a virtual dataset (its data would come from {', '.join(files)}; refused)"
+        raise _fail(source, name, _INSIDE, found)
+    if node.external is not None:
+        files = sorted({str(entry[0]) for entry in node.external})
+        found = f"external storage (its data would be read from {', '.join(files)}; refused)"
+        raise _fail(source, name, _INSIDE, found)
+
+
+def _refuse_constant(name: str) -> None:
+    raise ValueError(f"{name} is not allowed in strict JSON")
+
+
 def _read_metadata(f: h5py.File, source: str) -> dict[str, Any]:
     fmt = f.attrs.get("format")
     fmt_text = fmt.decode(errors="replace") if isinstance(fmt, bytes) else fmt
@@ -382,9 +437,9 @@ def _read_metadata(f: h5py.File, source: str) -> dict[str, Any]:
     stored_text = stored.decode(errors="replace") if isinstance(stored, bytes) else stored
     if stored_text != found_sha:
         raise _fail(source, "metadata_sha256 (checksum of the metadata)", stored_text, found_sha)
-    try:
-        metadata = json.loads(data.decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    try:  # the writer never writes NaN or Infinity (allow_nan=False)
+        metadata = json.loads(data.decode(), parse_constant=_refuse_constant)
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:  # JSONDecodeError is a ValueError
         raise _fail(source, "metadata", "valid JSON", exc) from None
     if not isinstance(metadata, dict):
         raise _fail(source, "metadata", "a JSON object", type(metadata).__name__)
@@ -397,10 +452,12 @@ __all__ = [
     "INFO_ARRAYS",
     "MAIN_ARRAYS",
     "REQUIRED_METADATA",
+    "TEXT_LIMIT",
     "OfflineDataset",
     "arrays_sha256",
     "check_env",
     "load_dataset",
+    "printable",
     "save_dataset",
     "validate_dataset",
 ]

@@ -7,6 +7,8 @@ import numpy as np
 from riskmarl.envs.config import EnvConfig
 
 CELL_PX = 32
+#: Largest side of a rendered image: large grids get smaller cells (at least 1 pixel).
+MAX_IMAGE_PX = 4096
 BACKGROUND = (255, 255, 255)
 GRID_LINE = (200, 200, 200)
 RISK = (250, 200, 200)
@@ -14,10 +16,16 @@ DEVICE = (30, 30, 30)
 UAV_COLOURS = ((31, 119, 180), (44, 160, 44), (255, 127, 14), (148, 103, 189), (140, 86, 75), (227, 119, 194))
 
 
-def render_rgb(config: EnvConfig, positions: np.ndarray, cell_px: int = CELL_PX) -> np.ndarray:
+def render_rgb(config: EnvConfig, positions: np.ndarray, cell_px: int | None = None) -> np.ndarray:
     """An image ``[H, W, 3]`` uint8 of the grid: risk cells shaded, devices as crosses, UAVs as
-    filled squares (one colour per UAV). ``positions`` is ``[I, 2]`` cells. y grows upwards."""
+    filled squares (one colour per UAV). ``positions`` is ``[I, 2]`` cells. y grows upwards.
+
+    ``cell_px`` (default: :data:`CELL_PX`, or fewer so that the image side stays within
+    :data:`MAX_IMAGE_PX`) is the side of one cell in pixels.
+    """
     g = config.grid_size
+    if cell_px is None:
+        cell_px = max(1, min(CELL_PX, MAX_IMAGE_PX // g))
     img = np.full((g * cell_px, g * cell_px, 3), BACKGROUND, dtype=np.uint8)
 
     def cell_slice(x: int, y: int, margin: int = 0) -> tuple[slice, slice]:
@@ -29,8 +37,9 @@ def render_rgb(config: EnvConfig, positions: np.ndarray, cell_px: int = CELL_PX)
 
     for x, y in config.risk_cells:
         img[cell_slice(x, y)] = RISK
-    img[::cell_px, :] = GRID_LINE
-    img[:, ::cell_px] = GRID_LINE
+    if cell_px >= 4:  # smaller cells would be all grid line
+        img[::cell_px, :] = GRID_LINE
+        img[:, ::cell_px] = GRID_LINE
     k = np.arange(cell_px // 4, cell_px - cell_px // 4)
     for x, y in config.devices:
         rows, cols = cell_slice(x, y)

@@ -37,7 +37,7 @@ from gymnasium.vector import AutoresetMode
 from riskmarl.envs import rng
 from riskmarl.envs.config import DIRECTIONS, N_DIRECTIONS, EnvConfig
 from riskmarl.errors import ActionError, RiskmarlError
-from riskmarl.validation import check_seed
+from riskmarl.validation import check_int, check_seed
 
 
 def power_table(config: EnvConfig) -> np.ndarray:
@@ -69,8 +69,9 @@ class VectorUAVEnv(gym.vector.VectorEnv):  # type: ignore[misc]
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, config: EnvConfig, num_envs: int = 1, autoreset: bool = True) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise RiskmarlError(f"num_envs: {num_envs!r} is not a positive integer; allowed: an integer >= 1")
+        if isinstance(num_envs, np.integer):
+            num_envs = int(num_envs)
+        check_int("num_envs", num_envs, 1)
         self.config = config
         self.num_envs = int(num_envs)
         self.autoreset = autoreset
