@@ -51,7 +51,8 @@ def _storage_error(path: Path, exc: OSError) -> StorageError:
     if exc.errno in _FULL_DISK:
         what = "no space left on the device"
     else:
-        what = exc.strerror or " ".join(str(exc).split())[:160] or type(exc).__name__
+        # one line: some writers (h5py) put several lines in their messages
+        what = " ".join(str(exc.strerror or exc).split())[:160] or type(exc).__name__
     return StorageError(f"{path}: could not be written ({what}); its previous version, if any, is intact")
 
 

@@ -57,7 +57,7 @@ from riskmarl.io import (
     remove_stale_temporaries,
     write_metrics_csv,
 )
-from riskmarl.policy import POLICY_FORMAT, load_tagged
+from riskmarl.policy import POLICY_FORMAT, load_tagged, read_format_tag
 
 CHECKPOINT_FORMAT = "riskmarl-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -198,12 +198,11 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def _has_format(path: Path, fmt: str) -> bool:
-    """Whether ``path`` is a torch file tagged ``{"format": fmt}`` (loaded with ``weights_only``)."""
+    """Whether ``path`` is a torch file tagged ``{"format": fmt}`` (:func:`riskmarl.policy.read_format_tag`)."""
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # anything that is not such a file
+        return read_format_tag(path) == fmt
+    except CheckpointError:  # missing or not a torch file of ours
         return False
-    return isinstance(blob, dict) and blob.get("format") == fmt
 
 
 def _differences(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> list[str]:

@@ -323,10 +323,7 @@ def save_dataset(dataset: OfflineDataset, path: str | os.PathLike[str]) -> Path:
     validate_dataset(dataset, str(path))
     text = _metadata_json(dataset.metadata)
     with atomic_path(path, durable=True) as tmp:
-        try:
-            _write_hdf5(tmp, dataset, text)
-        except OSError as exc:  # h5py's messages span lines; keep the errno for riskmarl.io
-            raise OSError(exc.errno, " ".join(str(exc.strerror or exc).split())[:160]) from None
+        _write_hdf5(tmp, dataset, text)
     return path
 
 
