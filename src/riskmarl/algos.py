@@ -17,11 +17,11 @@ from __future__ import annotations
 import dataclasses
 import difflib
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 from riskmarl.errors import ConfigError
-from riskmarl.nets import MIXINGS, Mixing
-from riskmarl.risk import check_risk_level
+from riskmarl.nets import MIXINGS, QUANTILE_HEADS, Mixing, QuantileHead
+from riskmarl.risk import RISK_FORMS, check_measure_fits, check_risk_level, parse_risk
 from riskmarl.validation import check_int, check_number, replace_config
 
 
@@ -31,11 +31,37 @@ class LearnerConfig:
 
     n_quantiles: int = 1
     """N, values per action and agent: 1 = an expected-value Q-function (MSE loss), N > 1 = quantiles
-    (quantile Huber loss)."""
+    (quantile Huber loss). With the implicit head: the fractions sampled per transition for the
+    prediction."""
 
     risk_level: float = 1.0
     """xi in (0, 1]: the quantiles sit at tau_j = xi (2j - 1) / (2N) and the greedy action maximises
-    their mean, the CVaR_xi estimate (eq. (19)). 1 = risk neutral. Only with n_quantiles > 1."""
+    their mean, the CVaR_xi estimate (eq. (19)). 1 = risk neutral. Only with n_quantiles > 1 and
+    the fixed head."""
+
+    quantile_head: QuantileHead = "fixed"
+    """fixed: N quantiles at fixed fractions (the paper's heads); implicit: an implicit quantile
+    network (IQN) that samples its fractions, so that one model serves any risk measure."""
+
+    risk: str = "mean"
+    """Risk measure of the return that the target's next action maximises (mean, cvar:A, wang:ETA,
+    cpw:ETA, pow:ETA). A fixed head over the xi-tail (risk_level < 1) reads only measures inside
+    that tail, cvar:A with A <= xi; the paper's CVaR variants use cvar:xi (eq. (19))."""
+
+    n_target_fractions: int = 8
+    """N', fractions sampled for the target (implicit head only)."""
+
+    fraction_sampling: Literal["batch", "transition"] = "batch"
+    """How the implicit head samples its N and N' fractions: transition, fresh ones for every
+    transition (IQN); batch, one draw shared by the whole mini-batch, which makes the head cost a
+    fixed head of N quantiles (docs/algorithms.md)."""
+
+    n_acting_fractions: int = 32
+    """K, fixed fractions beta((2k - 1) / 2K) at which the implicit head's measure is computed when
+    acting and for the target's next action (implicit head only)."""
+
+    embedding_dim: int = 64
+    """E, cosines of the implicit head's fraction embedding (IQN: 64; implicit head only)."""
 
     cql_alpha: float = 0.0
     """alpha >= 0, the weight of the conservative (CQL) penalty (eqs. (14), (17), (23), (25));
@@ -76,6 +102,26 @@ class LearnerConfig:
     def _validate(self) -> None:
         check_int("n_quantiles", self.n_quantiles, 1)
         check_risk_level(self.risk_level)
+        if self.quantile_head not in QUANTILE_HEADS:
+            raise ConfigError(
+                f"quantile_head: {self.quantile_head!r} is not allowed; allowed: {', '.join(QUANTILE_HEADS)}"
+            )
+        if not isinstance(self.risk, str):
+            raise ConfigError(f"risk: {self.risk!r} is not a risk spec; allowed: {', '.join(RISK_FORMS)}")
+        measure = parse_risk(self.risk)
+        object.__setattr__(self, "risk", measure.spec)
+        check_int("n_target_fractions", self.n_target_fractions, 1, 4096)
+        if self.fraction_sampling not in ("batch", "transition"):
+            raise ConfigError(
+                f"fraction_sampling: {self.fraction_sampling!r} is not allowed; allowed: batch, transition"
+            )
+        check_int("n_acting_fractions", self.n_acting_fractions, 1, 4096)
+        check_int("embedding_dim", self.embedding_dim, 1, 4096)
+        if self.quantile_head == "implicit" and float(self.risk_level) != 1.0:
+            raise ConfigError(
+                f"risk_level: {self.risk_level} with the implicit head; allowed: 1 (the implicit head "
+                "samples fractions over the whole distribution: choose the tail with risk, e.g. cvar:0.15)"
+            )
         if self.n_quantiles == 1 and float(self.risk_level) != 1.0:
             raise ConfigError(
                 f"risk_level: {self.risk_level} needs quantiles, but n_quantiles is 1; "
@@ -96,6 +142,8 @@ class LearnerConfig:
             raise ConfigError(
                 f"hidden: {self.hidden!r} is not allowed; allowed: a non-empty list of positive integers"
             )
+        if self.quantile_head == "fixed":
+            check_measure_fits(measure, self.n_quantiles, float(self.risk_level))
 
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -104,7 +152,10 @@ class LearnerConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LearnerConfig:
-        return replace_config(cls(), **data)  # type: ignore[no-any-return]
+        d = dict(data)
+        if "risk" not in d and isinstance(d.get("risk_level"), int | float) and d["risk_level"] < 1:
+            d["risk"] = f"cvar:{d['risk_level']:g}"  # written before the risk field: the paper's rule
+        return replace_config(cls(), **d)  # type: ignore[no-any-return]
 
     def replace(self, **overrides: Any) -> LearnerConfig:
         return replace_config(self, **overrides)  # type: ignore[no-any-return]
@@ -162,15 +213,39 @@ ALGORITHMS: dict[str, Algorithm] = {
         _algo(
             "ma-ciqr-cvar", "MA-CIQR-CVaR", "(17)-(19), xi = 0.15",
             "independent conservative quantile regression, greedy on CVaR_0.15",
-            cql_alpha=1.0, risk_level=_CVAR, **_QR,
+            cql_alpha=1.0, risk_level=_CVAR, risk=f"cvar:{_CVAR}", **_QR,
         ),
         _algo(
             "ma-ccqr-cvar", "MA-CCQR-CVaR", "(25)-(26), (19), xi = 0.15",
             "conservative quantile regression on the summed quantiles, greedy on CVaR_0.15",
-            cql_alpha=1.0, risk_level=_CVAR, mixing="vdn", **_QR_CENTRAL,
+            cql_alpha=1.0, risk_level=_CVAR, risk=f"cvar:{_CVAR}", mixing="vdn", **_QR_CENTRAL,
         ),
     )
 }
+#: The paper's ten algorithms (Secs. IV-V); the presets after them go beyond the paper.
+PAPER_ALGORITHMS: tuple[str, ...] = tuple(ALGORITHMS)
+
+#: Implicit quantile heads (IQN), conservative, risk-neutral training: N = N' = 8 sampled fractions,
+#: K = 32 acting fractions, with the quantile variants' step sizes (independent: lr 1e-5, tau 1e-2;
+#: centralised: lr 1e-4, tau 1e-3, clip 1). Any risk measure is chosen when acting.
+_IQN = {"quantile_head": "implicit", "n_target_fractions": 8, "n_acting_fractions": 32, "embedding_dim": 64}
+ALGORITHMS.update(
+    {
+        a.name: a
+        for a in (
+            _algo(
+                "ma-ciqr-iqn", "MA-CIQR-IQN", "(17)-(18) with implicit quantiles (IQN)",
+                "independent conservative implicit quantile regression; any risk measure when acting",
+                cql_alpha=1.0, **_QR, **_IQN,
+            ),
+            _algo(
+                "ma-ccqr-iqn", "MA-CCQR-IQN", "(25)-(26) with implicit quantiles (IQN)",
+                "conservative implicit quantile regression on the summed quantiles; any risk measure when acting",
+                cql_alpha=1.0, mixing="vdn", **_QR_CENTRAL, **_IQN,
+            ),
+        )
+    }
+)
 
 
 def get_algorithm(name: str) -> Algorithm:
@@ -191,4 +266,4 @@ def learner_config(name: str, **overrides: Any) -> LearnerConfig:
     return base.replace(**overrides) if overrides else base
 
 
-__all__ = ["ALGORITHMS", "Algorithm", "LearnerConfig", "get_algorithm", "learner_config"]
+__all__ = ["ALGORITHMS", "PAPER_ALGORITHMS", "Algorithm", "LearnerConfig", "get_algorithm", "learner_config"]

@@ -32,13 +32,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import torch
 
 from riskmarl.envs import EnvConfig, make_vector
 from riskmarl.errors import ConfigError
-from riskmarl.nets import AgentMLP, BatchedLinear
-from riskmarl.policy import QPolicy
-from riskmarl.risk import empirical_cvar, greedy_actions
+from riskmarl.nets import AgentMLP, ImplicitQuantileMLP
+from riskmarl.policy import GreedyActor, QPolicy
+from riskmarl.risk import empirical_cvar
 from riskmarl.validation import check_int, check_seed
 
 #: Environment seed of test episode 0; episode b uses TEST_SEED + b.
@@ -49,6 +48,11 @@ CVAR_LEVEL = 0.15
 RETURN_SCALE = 1000.0
 #: The keys of :func:`evaluate_policy`'s result, in the order of ``metrics.csv``.
 METRIC_KEYS = ("return_avg", "return_cvar", "violations_pct", "mean_aoi", "sum_aoi", "sum_power_w", "sum_power")
+#: The levels of the tail diagnostics (:meth:`Rollout.tail_metrics`): CVaR at 5 %, 15 % and 25 %.
+TAIL_LEVELS = (0.05, 0.15, 0.25)
+#: The keys of :meth:`Rollout.tail_metrics` (``worse_than_data`` only when the dataset's worst
+#: episode return is given).
+TAIL_KEYS = ("return_cvar_05", "return_cvar_15", "return_cvar_25", "worse_than_data")
 
 #: Memory one rollout may take (its records, the environment and the actor's activations): 2 GiB.
 MAX_ROLLOUT_BYTES = 2 * 2**30
@@ -91,68 +95,13 @@ def max_test_episodes(env_config: EnvConfig, record_positions: bool = False, wid
     return max(1, MAX_ROLLOUT_BYTES // episode_bytes(env_config, record_positions, width))
 
 
-class GreedyActor:
-    """Greedy joint actions of an :class:`AgentMLP`: ``actor(obs [B, S]) -> actions [B, I]`` (int64).
-
-    The action of agent i maximises the mean of its N quantiles, the CVaR_xi estimate of eq. (19)
-    (with N = 1: its Q-value), as :func:`riskmarl.policy.greedy_actions`. Since that mean is linear
-    in the output layer, ``fold_quantiles=True`` (the default) averages the output layer's weights
-    over the quantiles once, so that each step computes A instead of A x N outputs: the same
-    function up to float rounding. The weights are copied at construction: build a new actor after
-    the network changes.
-    """
-
-    def __init__(self, net: AgentMLP, fold_quantiles: bool = True) -> None:
-        spec = net.spec
-        self.n_agents, self.n_actions = spec.n_agents, spec.n_actions
-        self.fold_quantiles = fold_quantiles
-        with torch.no_grad():
-            layers = [m for m in net.hidden if isinstance(m, BatchedLinear)]
-            self._hidden = [(m.weight.detach().clone(), m.bias.detach().clone()) for m in layers]
-            w, b = net.head.weight.detach(), net.head.bias.detach()  # [I, H, A N], [I, 1, A N]
-            i, h = w.shape[0], w.shape[1]
-            if fold_quantiles:
-                self._head_w = w.view(i, h, spec.n_actions, spec.n_quantiles).mean(dim=-1).contiguous()  # [I, H, A]
-                self._head_b = b.view(i, 1, spec.n_actions, spec.n_quantiles).mean(dim=-1).contiguous()  # [I, 1, A]
-            else:
-                self._head_w, self._head_b = w.clone(), b.clone()
-        self._n_quantiles = spec.n_quantiles
-
-    def _forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """``obs [B, S] -> [I, B, A]`` (folded) or ``[I, B, A * N]``."""
-        x = obs.unsqueeze(0).expand(self.n_agents, obs.shape[0], obs.shape[-1])  # [I, B, S]
-        for w, b in self._hidden:
-            x = torch.relu(torch.baddbmm(b, x, w))  # [I, B, H]
-        return torch.baddbmm(self._head_b, x, self._head_w)
-
-    def _values(self, obs: torch.Tensor) -> torch.Tensor:
-        """``obs [B, S] -> [B, I, A, N]`` (unfolded actors only)."""
-        out = self._forward(obs)  # [I, B, A N]
-        return out.view(self.n_agents, obs.shape[0], self.n_actions, self._n_quantiles).permute(1, 0, 2, 3)
-
-    @torch.inference_mode()
-    def scores(self, obs: torch.Tensor) -> torch.Tensor:
-        """``obs [B, S] -> [B, I, A]``: each action's CVaR estimate (the mean over quantiles)."""
-        if self.fold_quantiles:
-            return self._forward(obs).permute(1, 0, 2)  # [B, I, A]
-        return self._values(obs).mean(dim=-1)  # [B, I, A]
-
-    @torch.inference_mode()
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        obs_t = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
-        if self.fold_quantiles:  # [I, B, A] -> [B, I]
-            # max().indices: the first maximal index, like argmax, and faster on CPU
-            return self._forward(obs_t).max(dim=-1).indices.T.numpy().astype(np.int64)
-        actions = greedy_actions(self._values(obs_t))  # [B, I]
-        return actions.numpy().astype(np.int64)
-
-
-def as_act_fn(policy: ActFn | AgentMLP | QPolicy) -> ActFn:
-    """A callable ``obs [B, S] -> actions [B, I]`` from a network, a :class:`QPolicy` or a callable."""
-    if isinstance(policy, AgentMLP):
+def as_act_fn(policy: ActFn | AgentMLP | ImplicitQuantileMLP | QPolicy) -> ActFn:
+    """A callable ``obs [B, S] -> actions [B, I]`` from a network, a :class:`QPolicy` (greedy on its
+    own risk measure) or a callable."""
+    if isinstance(policy, AgentMLP | ImplicitQuantileMLP):
         return GreedyActor(policy)
     if isinstance(policy, QPolicy):
-        return GreedyActor(policy.net)
+        return policy.actor()
     if callable(policy):
         return policy
     raise ConfigError(f"policy: {type(policy).__name__} is not a network, a QPolicy or a callable")
@@ -183,6 +132,10 @@ class Rollout:
         """``[E]``: the episode sums of the test reward (raw units, not divided by 1000)."""
         return self.test_reward.sum(axis=0)
 
+    def tail_metrics(self, dataset_worst: float | None = None) -> dict[str, float]:
+        """The tail diagnostics of the episode returns (:func:`tail_metrics`)."""
+        return tail_metrics(self.episode_returns(), dataset_worst)
+
     def metrics(self) -> dict[str, float]:
         """The paper's metrics (see the module docstring), as plain floats."""
         returns = self.episode_returns()
@@ -198,10 +151,33 @@ class Rollout:
         }
 
 
+def tail_metrics(returns: np.ndarray, dataset_worst: float | None = None) -> dict[str, float]:
+    """Tail diagnostics of episode returns (raw units): CVaR at :data:`TAIL_LEVELS` divided by
+    1000 (``return_cvar_05``, ``return_cvar_15``, ``return_cvar_25``), and, when the worst episode
+    return of the dataset (divided by 1000, as :func:`riskmarl.data.card.dataset_card` reports it) is
+    given, ``worse_than_data``: how many test episodes returned less than it."""
+    out = {
+        f"return_cvar_{round(100 * level):02d}": empirical_cvar(returns, level) / RETURN_SCALE for level in TAIL_LEVELS
+    }
+    if dataset_worst is not None:
+        out["worse_than_data"] = float(np.sum(np.asarray(returns, dtype=np.float64) / RETURN_SCALE < dataset_worst))
+    return out
+
+
+def visit_counts(positions: np.ndarray, grid_size: int) -> np.ndarray:
+    """``positions [T + 1, E, I, 2]`` (a rollout's recorded cells) -> ``[grid_size, grid_size]``
+    int64: how often any UAV was in cell ``(x, y)`` (indexed ``[x, y]``), over every step and episode."""
+    cells = np.asarray(positions, dtype=np.int64).reshape(-1, 2)
+    flat = np.clip(cells[:, 0], 0, grid_size - 1) * grid_size + np.clip(cells[:, 1], 0, grid_size - 1)
+    return np.bincount(flat, minlength=grid_size * grid_size).reshape(grid_size, grid_size)
+
+
 def _width(act: object) -> int:
-    net = act.net if isinstance(act, QPolicy) else act
+    net = act.net if isinstance(act, QPolicy | GreedyActor) else act
     if isinstance(net, AgentMLP):
         return max((*net.spec.hidden, net.spec.n_actions * net.spec.n_quantiles))
+    if isinstance(net, ImplicitQuantileMLP):
+        return max((*net.spec.hidden, net.spec.n_actions))
     return DEFAULT_WIDTH
 
 
@@ -223,7 +199,7 @@ def check_episodes(
 
 
 def rollout(
-    act: ActFn | AgentMLP | QPolicy,
+    act: ActFn | AgentMLP | ImplicitQuantileMLP | QPolicy,
     env_config: EnvConfig,
     episodes: int = 100,
     seed: int = TEST_SEED,
@@ -286,7 +262,10 @@ def rollout(
 
 
 def evaluate_policy(
-    act: ActFn | AgentMLP | QPolicy, env_config: EnvConfig, episodes: int = 100, seed: int = TEST_SEED
+    act: ActFn | AgentMLP | ImplicitQuantileMLP | QPolicy,
+    env_config: EnvConfig,
+    episodes: int = 100,
+    seed: int = TEST_SEED,
 ) -> dict[str, float]:
     """The paper's test metrics of a greedy policy on ``episodes`` test episodes (seeds ``seed + b``).
 
@@ -300,6 +279,8 @@ __all__ = [
     "MAX_ROLLOUT_BYTES",
     "METRIC_KEYS",
     "RETURN_SCALE",
+    "TAIL_KEYS",
+    "TAIL_LEVELS",
     "TEST_SEED",
     "GreedyActor",
     "Rollout",
@@ -310,4 +291,6 @@ __all__ = [
     "max_test_episodes",
     "memory_text",
     "rollout",
+    "tail_metrics",
+    "visit_counts",
 ]

@@ -1,7 +1,8 @@
 """The one offline learner of the paper's ten algorithms, and the training loop.
 
 :class:`OfflineLearner` holds every agent's network as one batched :class:`~riskmarl.nets.AgentMLP`
-(agents are a tensor dimension), a target copy of it, and one Adam optimiser. One gradient step
+(or :class:`~riskmarl.nets.ImplicitQuantileMLP`; agents are a tensor dimension), a target copy of
+it, and one Adam optimiser. One gradient step
 per mini-batch updates every agent: the loss (:func:`riskmarl.losses.offline_loss`) is, in
 independent mode, the sum of the per-agent losses, so that each agent's parameters receive
 exactly its own gradient (Adam is element-wise, so one optimiser over the stacked parameters is
@@ -51,10 +52,10 @@ from riskmarl.envs.config import EnvConfig
 from riskmarl.errors import CheckpointError, ConfigError, DatasetError
 from riskmarl.evaluate import TEST_SEED, GreedyActor, evaluate_policy
 from riskmarl.losses import LossTerms, offline_loss
-from riskmarl.nets import AgentMLP, NetSpec
+from riskmarl.nets import ImplicitQuantileMLP, NetSpec, make_net
 from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
-from riskmarl.policy import QPolicy, save_policy
-from riskmarl.risk import quantile_midpoints
+from riskmarl.policy import QPolicy
+from riskmarl.risk import head_weights, parse_risk, quantile_midpoints, weighted_greedy_actions
 from riskmarl.runfolder import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
@@ -241,25 +242,45 @@ def validated_dataset(dataset: OfflineDataset | None, source: str) -> OfflineDat
 
 # ---------------------------------------------------------------------------------- learner
 class OfflineLearner:
-    """Every agent's network, its target copy and one Adam optimiser; :meth:`update` = one gradient step."""
+    """Every agent's network, its target copy and one Adam optimiser; :meth:`update` = one gradient step.
+
+    With the fixed head the quantiles sit at the midpoints of :func:`~riskmarl.risk.quantile_midpoints`
+    and the target's next action maximises the training measure ``config.risk`` through the bin
+    weights (the mean of the quantiles for the paper's presets, exactly as eqs. (18), (26)). With
+    the implicit head (IQN) every transition draws N fractions for the prediction and N' for the
+    target, uniform in [0, 1) from the learner's own generator (seeded by ``seed``, saved in
+    checkpoints), the same for every agent; the next action maximises the measure at its K acting
+    fractions (:meth:`riskmarl.risk.RiskMeasure.acting_fractions`).
+    """
 
     def __init__(self, config: LearnerConfig, n_agents: int, state_dim: int, n_actions: int, seed: int = 0) -> None:
         self.config = config
+        self.implicit = config.quantile_head == "implicit"
         self.spec = NetSpec(
             n_agents=n_agents,
             in_dim=state_dim,
             n_actions=n_actions,
             n_quantiles=config.n_quantiles,
             hidden=tuple(config.hidden),
+            head=config.quantile_head,
+            embedding_dim=config.embedding_dim,
         )
         with torch.random.fork_rng(devices=[]):  # seeded initialisation without touching the global RNG
             torch.manual_seed(seed)
-            self.net = AgentMLP(self.spec)
+            self.net = make_net(self.spec)
         self.target = copy.deepcopy(self.net).requires_grad_(False)
         self.params = list(self.net.parameters())
         self.target_params = list(self.target.parameters())
         self.optimizer = make_adam(self.params, config.lr)
-        self.taus = quantile_midpoints(config.n_quantiles, config.risk_level)  # [N]
+        self.measure = parse_risk(config.risk)
+        if self.implicit:
+            self.acting_fractions = self.measure.acting_fractions(config.n_acting_fractions)  # [K]
+            self.next_weights = None
+            self.taus = self.acting_fractions
+        else:
+            self.taus = quantile_midpoints(config.n_quantiles, config.risk_level)  # [N]
+            self.next_weights = head_weights(self.measure, config.n_quantiles, config.risk_level)
+        self.fractions = torch.Generator().manual_seed(int(seed))  # the implicit head's sampled fractions
         self.updates = 0
 
     @classmethod
@@ -268,10 +289,14 @@ class OfflineLearner:
 
     def loss(self, batch: Transitions) -> LossTerms:
         """The mini-batch loss (:func:`riskmarl.losses.offline_loss`) with gradients to the online net."""
+        if self.implicit:
+            return self._implicit_loss(batch)
         cfg = self.config
         values = self.net(batch.observations)  # [B, I, A, N]
         with torch.no_grad():
             target_next = self.target(batch.next_observations)  # [B, I, A, N]
+            weights = self.next_weights
+            next_actions = None if weights is None else weighted_greedy_actions(target_next, weights)
         return offline_loss(
             values,
             target_next,
@@ -283,6 +308,36 @@ class OfflineLearner:
             mixing=cfg.mixing,
             cql_alpha=cfg.cql_alpha,
             huber_kappa=cfg.huber_kappa,
+            next_actions=next_actions,
+        )
+
+    def _implicit_loss(self, batch: Transitions) -> LossTerms:
+        """IQN's loss: sampled fractions for the prediction and the target (Dabney et al. 2018, eq. (3))."""
+        cfg = self.config
+        net, target = self.net, self.target
+        assert isinstance(net, ImplicitQuantileMLP) and isinstance(target, ImplicitQuantileMLP)
+        b = len(batch) if cfg.fraction_sampling == "transition" else 1
+        taus = torch.rand(b, cfg.n_quantiles, generator=self.fractions)  # [B or 1, N]
+        target_taus = torch.rand(b, cfg.n_target_fractions, generator=self.fractions)  # [B or 1, N']
+        values = net(batch.observations, taus)  # [B, I, A, N]
+        with torch.no_grad():
+            psi = target.features(batch.next_observations)  # [I, B, H]
+            w, bias = target.folded_head(self.acting_fractions)  # the measure at the K acting fractions
+            next_actions = torch.baddbmm(bias, psi, w).argmax(dim=-1).T  # [B, I]
+            target_next = target.quantiles(psi, target_taus)  # [B, I, A, N']
+        return offline_loss(
+            values,
+            target_next,
+            batch.actions,
+            batch.rewards,
+            batch.dones,
+            taus=taus,
+            gamma=cfg.gamma,
+            mixing=cfg.mixing,
+            cql_alpha=cfg.cql_alpha,
+            huber_kappa=cfg.huber_kappa,
+            next_actions=next_actions,
+            distributional=True,
         )
 
     def update(self, batch: Transitions) -> LossTerms:
@@ -323,25 +378,38 @@ class OfflineLearner:
         return total / rows.numel()
 
     def actor(self) -> GreedyActor:
-        """A greedy actor with the current weights (eq. (19) / (22))."""
-        return GreedyActor(self.net)
+        """A greedy actor with the current weights on the training measure (eq. (19) / (22))."""
+        cfg = self.config
+        return GreedyActor(self.net, True, cfg.risk, cfg.risk_level, cfg.n_acting_fractions)
 
     def policy(self, env_config: EnvConfig, meta: dict[str, Any] | None = None) -> QPolicy:
-        return QPolicy(copy.deepcopy(self.net), env_config, self.config.risk_level, meta)
+        return QPolicy(
+            copy.deepcopy(self.net),
+            env_config,
+            self.config.risk_level,
+            meta,
+            risk=self.config.risk,
+            n_acting_fractions=self.config.n_acting_fractions,
+        )
 
     def state_dict(self) -> dict[str, Any]:
-        return {
+        state = {
             "model": {k: v.detach().clone() for k, v in self.net.state_dict().items()},
             "target": {k: v.detach().clone() for k, v in self.target.state_dict().items()},
             "optimizer": self.optimizer.state_dict(),
             "updates": self.updates,
         }
+        if self.implicit:
+            state["fractions_rng"] = self.fractions.get_state()
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.net.load_state_dict(state["model"])
         self.target.load_state_dict(state["target"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.updates = int(state["updates"])
+        if self.implicit:
+            self.fractions.set_state(state["fractions_rng"])
 
 
 def _one_line(exc: BaseException) -> str:
@@ -352,14 +420,15 @@ def policy_from_checkpoint(path: str | os.PathLike[str]) -> QPolicy:
     """The greedy policy stored in a checkpoint (its online network); a bad file raises CheckpointError."""
     blob = load_checkpoint(path)
     try:
-        net = AgentMLP(NetSpec.from_dict(blob["net"]))
+        net = make_net(NetSpec.from_dict(blob["net"]))
         net.load_state_dict(blob["learner"]["model"])
         env_config = EnvConfig.from_dict(blob["env_config"])
         config = TrainConfig.from_dict(blob["config"])
-    except (KeyError, TypeError, RuntimeError, ValueError) as exc:
+    except (KeyError, TypeError, RuntimeError, ValueError, ConfigError) as exc:
         raise CheckpointError(f"{path}: inconsistent checkpoint ({_one_line(exc)})") from None
     meta = {"algo": config.algo, "epoch": blob["epoch"], "source": str(path)}
-    return QPolicy(net, env_config, config.learner.risk_level, meta)
+    c = config.learner
+    return QPolicy(net, env_config, c.risk_level, meta, risk=c.risk, n_acting_fractions=c.n_acting_fractions)
 
 
 # ---------------------------------------------------------------------------------- training
@@ -415,7 +484,7 @@ def train(
                 )
 
         meta = {"algo": config.algo, "epoch": len(history), "dataset_sha256": sha, "seed": config.seed}
-        save_policy(folder.policy_path, learner.net, env_config, config.learner.risk_level, meta)
+        learner.policy(env_config, meta).save(folder.policy_path)
         summary = _summary(config, sha, history, best, folder.path)
         folder.write_summary(summary)
     return summary

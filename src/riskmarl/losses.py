@@ -47,9 +47,13 @@ def quantile_huber_loss(
     and QR-DQN; the published code used the target's ``tau_j'``, which makes every predicted quantile
     receive the same loss. With ``kappa = 1`` this is eq. (12) with ``+u^2 / 2`` (the paper prints
     ``-u^2 / 2``, a sign typo: the loss must be non-negative). ``target`` is treated as a constant.
+
+    ``taus`` is ``[N]`` (fixed fractions) or broadcasts against ``pred`` (``[B, 1, N]``: fractions
+    sampled per transition, the implicit quantile loss of IQN, Dabney et al. 2018, eq. (3)); the
+    loss is the same function of the fractions either way, and ``N'`` may differ from ``N``.
     """
     n, n_target = pred.shape[-1], target.shape[-1]
-    assert taus.shape == (n,), f"taus: expected shape ({n},), found {tuple(taus.shape)}"
+    assert taus.shape[-1] == n, f"taus: expected [..., {n}], found {tuple(taus.shape)}"
     assert pred.shape[:-1] == target.shape[:-1], f"pred {tuple(pred.shape)} vs target {tuple(target.shape)}"
     u = target.detach().unsqueeze(-2) - pred.unsqueeze(-1)  # [..., N, N'] u_jj' = target_j' - pred_j
     weight = (taus.unsqueeze(-1) - (u.detach() < 0).to(pred.dtype)).abs()  # [..., N, N'] |tau_j - 1{u<0}|
@@ -74,13 +78,15 @@ def action_values(values: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
     return values.gather(2, index).squeeze(2)  # [B, I, N]
 
 
-def greedy_next_values(target_next_values: torch.Tensor) -> torch.Tensor:
+def greedy_next_values(target_next_values: torch.Tensor, next_actions: torch.Tensor | None = None) -> torch.Tensor:
     """The target network's values at its own greedy next action: ``[B, I, A, N] -> [B, I, N]``.
 
     ``a'^i = argmax_a (1/N) sum_j' theta_hat^i_j'(s', a)`` (eqs. (18), (26)); with ``N = 1`` this is
-    ``max_a Q_hat^i(s', a)`` (eqs. (13), (21)).
+    ``max_a Q_hat^i(s', a)`` (eqs. (13), (21)). ``next_actions [B, I]``: the next actions chosen
+    by the caller instead (the argmax of another risk measure, :mod:`riskmarl.risk`).
     """
-    next_actions = greedy_actions(target_next_values)  # [B, I]
+    if next_actions is None:
+        next_actions = greedy_actions(target_next_values)  # [B, I]
     return action_values(target_next_values, next_actions)  # [B, I, N]
 
 
@@ -151,6 +157,8 @@ def offline_loss(
     cql_alpha: float,
     huber_kappa: float = 1.0,
     report_penalty: bool = True,
+    next_actions: torch.Tensor | None = None,
+    distributional: bool | None = None,
 ) -> LossTerms:
     """The loss of all ten algorithms (eqs. (13)-(15), (17)-(18), (21), (23), (25)-(26)).
 
@@ -160,6 +168,14 @@ def offline_loss(
     ``report_penalty``: with ``cql_alpha = 0`` the penalty is still computed for the metrics
     (``cql_loss``) unless this is False (then ``LossTerms.cql`` is 0).
 
+    Implicit quantiles (IQN): ``taus [B, N]`` are the fractions sampled for each transition (or
+    ``[1, N]``, sampled once for the whole batch), shared by the agents (so that VDN sums quantiles
+    at the same fractions), ``target_next_values [B, I, A, N']`` the target's values at its own N'
+    sampled fractions, ``next_actions [B, I]`` the next actions of the training risk measure and
+    ``distributional=True`` (the quantile loss even for N = 1). The CQL penalty is then computed
+    per sampled fraction and averaged over them.
+    ``next_actions None``: the argmax of the mean of the target's quantiles (the paper's rule).
+
     * ``N = 1``, independent, alpha = 0: MA-DIQN, ``sum_i 1/2 E (r + gamma max Q_hat^i - Q^i)^2``.
     * ``N = 1``, independent, alpha > 0: MA-CIQL, eq. (15) summed over agents.
     * ``N = 1``, vdn: MA-DCQN / MA-CCQL, eqs. (21), (23).
@@ -167,16 +183,22 @@ def offline_loss(
     * ``N > 1``, vdn: MA-QR-DCQN / MA-CCQR(-CVaR), eqs. (25)-(26).
     """
     b, i, a, n = values.shape
-    assert target_next_values.shape == (b, i, a, n), (
-        f"target_next_values: expected {(b, i, a, n)}, found {tuple(target_next_values.shape)}"
+    assert target_next_values.shape[:3] == (b, i, a), (
+        f"target_next_values: expected {(b, i, a)} + (N',), found {tuple(target_next_values.shape)}"
     )
-    assert taus.shape == (n,), f"taus: expected ({n},), found {tuple(taus.shape)}"
+    assert taus.shape in ((n,), (b, n), (1, n)), f"taus: expected ({n},), ({b}, {n}) or (1, {n}): {tuple(taus.shape)}"
+    assert taus.dim() == 2 or target_next_values.shape[-1] == n, "fixed fractions: the target has the same N"
+    distributional = n > 1 if distributional is None else distributional
+    assert distributional or target_next_values.shape[-1] == n == 1, "an expected-value loss needs N = N' = 1"
     with torch.no_grad():
-        next_mixed = mix(greedy_next_values(target_next_values), mixing)  # [B, K, N]
-        target = td_target(rewards, next_mixed, dones, gamma)  # [B, K, N]
+        next_mixed = mix(greedy_next_values(target_next_values, next_actions), mixing)  # [B, K, N']
+        target = td_target(rewards, next_mixed, dones, gamma)  # [B, K, N']
     pred = mix(action_values(values, actions), mixing)  # [B, K, N]
+    pred_taus = taus if taus.dim() == 1 else taus.unsqueeze(1)  # [N] or [B, 1, N]
     # [B, K]: eq. (13) / (21) for an expected-value Q, eq. (12) averaged over pairs for quantiles
-    td_per = squared_td_loss(pred, target) if n == 1 else quantile_huber_loss(pred, target, taus, huber_kappa)
+    td_per = (
+        quantile_huber_loss(pred, target, pred_taus, huber_kappa) if distributional else squared_td_loss(pred, target)
+    )
     td = td_per.sum(dim=1).mean()
     if cql_alpha > 0:
         cql = conservative_penalty(values, actions).sum(dim=1).mean()

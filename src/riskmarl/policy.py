@@ -4,10 +4,19 @@ A policy file is a ``torch.save`` dict with only tensors and plain values, so th
 ``torch.load(..., weights_only=True)``::
 
     {"format": "riskmarl-policy", "version": 1, "net": NetSpec.to_dict(),
-     "risk_level": xi, "state_dict": {...}, "env_config": EnvConfig.to_dict(), "meta": {...}}
+     "risk_level": xi, "risk": "mean", "n_acting_fractions": 32,
+     "state_dict": {...}, "env_config": EnvConfig.to_dict(), "meta": {...}}
 
-The greedy action of agent i maximises the mean of its N quantile values (with N = 1, the Q-value).
-With quantile midpoints at xi (2 j - 1) / (2 N) this mean is the CVaR_xi estimate of eq. (19).
+(``risk`` and ``n_acting_fractions`` were added later; a file without them acts as before: on
+``mean``, or ``cvar:xi`` for a xi-scaled head.)
+
+The greedy action of agent i maximises a risk measure of its return distribution (:mod:`riskmarl.risk`).
+For the paper's fixed heads and their own measure this is the mean of the agent's N quantile values
+(with N = 1, the Q-value): with quantile midpoints at xi (2 j - 1) / (2 N) that mean is the CVaR_xi
+estimate of eq. (19). Any other measure the head can represent weights the quantiles by the
+measure's bin weights; an implicit head takes any measure, at its K acting fractions. Under value
+decomposition the joint value's measure is a weighted sum over shared fractions of the summed
+per-agent quantiles, so it is maximised by each agent maximising its own: acting stays decentralised.
 """
 
 from __future__ import annotations
@@ -21,37 +30,181 @@ import numpy as np
 import torch
 
 from riskmarl.envs.config import EnvConfig
-from riskmarl.errors import CheckpointError
+from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.io import atomic_torch_save
-from riskmarl.nets import AgentMLP, NetSpec
-from riskmarl.risk import greedy_actions
+from riskmarl.nets import AgentMLP, BatchedLinear, ImplicitQuantileMLP, NetSpec, make_net
+from riskmarl.risk import RiskMeasure, check_measure_fits, greedy_actions, head_weights, parse_risk
 
 POLICY_FORMAT = "riskmarl-policy"
 POLICY_VERSION = 1
+#: K of an implicit head's acting fractions when a file does not say.
+DEFAULT_ACTING_FRACTIONS = 32
+
+Net = AgentMLP | ImplicitQuantileMLP
+
+
+def default_risk(risk_level: float) -> str:
+    """The measure a head acts on by default: ``mean``, or ``cvar:xi`` for a xi-scaled head (eq. (19))."""
+    return "mean" if risk_level >= 1.0 else f"cvar:{risk_level:g}"
+
+
+def check_risk_for(net: Net, measure: RiskMeasure, risk_level: float) -> None:
+    """Raise :class:`~riskmarl.errors.ConfigError` unless the head of ``net`` can act on ``measure``:
+    an implicit head takes any measure; a fixed head only one inside its xi-tail
+    (:func:`riskmarl.risk.check_measure_fits`)."""
+    if isinstance(net, AgentMLP):
+        check_measure_fits(measure, net.spec.n_quantiles, risk_level)
+
+
+class GreedyActor:
+    """Greedy joint actions of a network: ``actor(obs [B, S]) -> actions [B, I]`` (int64).
+
+    The action of agent i maximises the measure ``risk`` of its return distribution. For a fixed
+    head that is ``sum_j w_j theta_j(s, a)`` with the measure's bin weights (the plain mean of the N
+    quantiles for the head's own measure: the CVaR_xi estimate of eq. (19), with N = 1 its Q-value;
+    ``risk None`` means that); for an implicit head the mean of its values at the measure's K acting
+    fractions. Both are linear in the output layer, so ``fold_quantiles=True`` (the default) folds
+    the weights into it once and each step computes A outputs instead of A x N: the same function up
+    to float rounding. An implicit head is always folded (``fold_quantiles=False`` computes the K
+    values and averages them, for checking). The weights are copied at construction: build a new
+    actor after the network changes.
+    """
+
+    def __init__(
+        self,
+        net: Net,
+        fold_quantiles: bool = True,
+        risk: str | RiskMeasure | None = None,
+        risk_level: float = 1.0,
+        n_acting_fractions: int = DEFAULT_ACTING_FRACTIONS,
+    ) -> None:
+        spec = net.spec
+        self.net = net
+        self.n_agents, self.n_actions = spec.n_agents, spec.n_actions
+        self.fold_quantiles = fold_quantiles
+        self.measure = None if risk is None else parse_risk(risk)
+        self.implicit = isinstance(net, ImplicitQuantileMLP)
+        with torch.no_grad():
+            layers = [m for m in net.hidden if isinstance(m, BatchedLinear)]
+            self._hidden = [(m.weight.detach().clone(), m.bias.detach().clone()) for m in layers]
+            if isinstance(net, ImplicitQuantileMLP):
+                measure = self.measure or parse_risk("mean")
+                self._fractions = measure.acting_fractions(n_acting_fractions)  # [K]
+                self._weights = None
+                self._head_w, self._head_b = net.folded_head(self._fractions)
+            else:
+                self._weights = None
+                if self.measure is not None:
+                    check_measure_fits(self.measure, spec.n_quantiles, risk_level)
+                    self._weights = head_weights(self.measure, spec.n_quantiles, risk_level)
+                if fold_quantiles:
+                    self._head_w, self._head_b = net.folded_head(self._weights)  # [I, H, A], [I, 1, A]
+                else:
+                    self._head_w, self._head_b = net.head.weight.detach().clone(), net.head.bias.detach().clone()
+        self._n_quantiles = spec.n_quantiles
+
+    def _forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """``obs [B, S] -> [I, B, A]`` (folded) or ``[I, B, A * N]``."""
+        x = obs.unsqueeze(0).expand(self.n_agents, obs.shape[0], obs.shape[-1])  # [I, B, S]
+        for w, b in self._hidden:
+            x = torch.relu(torch.baddbmm(b, x, w))  # [I, B, H]
+        return torch.baddbmm(self._head_b, x, self._head_w)
+
+    def _values(self, obs: torch.Tensor) -> torch.Tensor:
+        """``obs [B, S] -> [B, I, A, N]`` (unfolded fixed heads) or ``[B, I, A, K]`` (implicit heads)."""
+        if self.implicit:
+            assert isinstance(self.net, ImplicitQuantileMLP)
+            taus = self._fractions.unsqueeze(0).expand(obs.shape[0], -1)
+            return self.net(obs, taus)
+        out = self._forward(obs)  # [I, B, A N]
+        return out.view(self.n_agents, obs.shape[0], self.n_actions, self._n_quantiles).permute(1, 0, 2, 3)
+
+    def _unfolded_scores(self, obs: torch.Tensor) -> torch.Tensor:
+        values = self._values(obs)
+        if self._weights is None:
+            return values.mean(dim=-1)
+        return (values * self._weights).sum(dim=-1)
+
+    @torch.inference_mode()
+    def scores(self, obs: torch.Tensor) -> torch.Tensor:
+        """``obs [B, S] -> [B, I, A]``: each action's value of the measure."""
+        if self.fold_quantiles:
+            return self._forward(obs).permute(1, 0, 2)  # [B, I, A]
+        return self._unfolded_scores(obs)  # [B, I, A]
+
+    @torch.inference_mode()
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs_t = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
+        if self.fold_quantiles:  # [I, B, A] -> [B, I]
+            # max().indices: the first maximal index, like argmax, and faster on CPU
+            return self._forward(obs_t).max(dim=-1).indices.T.numpy().astype(np.int64)
+        if self._weights is None and not self.implicit:
+            return greedy_actions(self._values(obs_t)).numpy().astype(np.int64)
+        return self._unfolded_scores(obs_t).argmax(dim=-1).numpy().astype(np.int64)
 
 
 class QPolicy:
-    """A greedy multi-agent policy: ``act(obs [B, state_dim]) -> actions [B, I]`` (numpy int64)."""
+    """A greedy multi-agent policy: ``act(obs [B, state_dim]) -> actions [B, I]`` (numpy int64).
+
+    ``risk``: the measure it acts on (default :func:`default_risk`); :meth:`with_risk` gives the
+    same model acting on another measure, checked against the head (deployment-time risk).
+    """
 
     def __init__(
-        self, net: AgentMLP, env_config: EnvConfig, risk_level: float = 1.0, meta: dict[str, Any] | None = None
+        self,
+        net: Net,
+        env_config: EnvConfig,
+        risk_level: float = 1.0,
+        meta: dict[str, Any] | None = None,
+        risk: str | RiskMeasure | None = None,
+        n_acting_fractions: int = DEFAULT_ACTING_FRACTIONS,
     ) -> None:
         self.net = net.eval()
         self.env_config = env_config
         self.risk_level = risk_level
         self.meta = dict(meta or {})
+        self.measure = parse_risk(default_risk(risk_level) if risk is None else risk)
+        self.n_acting_fractions = int(n_acting_fractions)
+        check_risk_for(net, self.measure, risk_level)
+        self._actor: GreedyActor | None = None
 
-    @torch.no_grad()
+    @property
+    def risk(self) -> str:
+        """The spec of the measure this policy acts on."""
+        return self.measure.spec
+
+    @property
+    def head(self) -> str:
+        """``fixed`` or ``implicit``."""
+        return self.net.spec.head
+
+    def with_risk(self, risk: str | RiskMeasure) -> QPolicy:
+        """The same network acting on ``risk``; a measure the head cannot represent raises ConfigError."""
+        return QPolicy(self.net, self.env_config, self.risk_level, self.meta, risk, self.n_acting_fractions)
+
+    def actor(self, fold_quantiles: bool = True) -> GreedyActor:
+        """A batched greedy actor on this policy's measure (the measure folded into the output layer)."""
+        if fold_quantiles and self._actor is not None:
+            return self._actor
+        actor = GreedyActor(self.net, fold_quantiles, self.measure, self.risk_level, self.n_acting_fractions)
+        if fold_quantiles:
+            self._actor = actor
+        return actor
+
     def act(self, obs: np.ndarray) -> np.ndarray:
-        values = self.net(torch.as_tensor(obs, dtype=torch.float32))  # [B, I, A, N]
-        return greedy_actions(values).numpy().astype(np.int64)
+        return self.actor()(obs)
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        save_policy(path, self.net, self.env_config, self.risk_level, self.meta)
+        save_policy(path, self.net, self.env_config, self.risk_level, self.meta, self.risk, self.n_acting_fractions)
 
 
 def policy_blob(
-    net: AgentMLP, env_config: EnvConfig, risk_level: float = 1.0, meta: dict[str, Any] | None = None
+    net: Net,
+    env_config: EnvConfig,
+    risk_level: float = 1.0,
+    meta: dict[str, Any] | None = None,
+    risk: str | None = None,
+    n_acting_fractions: int = DEFAULT_ACTING_FRACTIONS,
 ) -> dict[str, Any]:
     """The dict a policy file holds (see the module docstring)."""
     return {
@@ -59,6 +212,8 @@ def policy_blob(
         "version": POLICY_VERSION,
         "net": net.spec.to_dict(),
         "risk_level": float(risk_level),
+        "risk": parse_risk(default_risk(risk_level) if risk is None else risk).spec,
+        "n_acting_fractions": int(n_acting_fractions),
         "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()},
         "env_config": env_config.to_dict(),
         "meta": dict(meta or {}),
@@ -66,23 +221,30 @@ def policy_blob(
 
 
 def policy_bytes(
-    net: AgentMLP, env_config: EnvConfig, risk_level: float = 1.0, meta: dict[str, Any] | None = None
+    net: Net,
+    env_config: EnvConfig,
+    risk_level: float = 1.0,
+    meta: dict[str, Any] | None = None,
+    risk: str | None = None,
+    n_acting_fractions: int = DEFAULT_ACTING_FRACTIONS,
 ) -> bytes:
     """The bytes of a policy file, serialised in memory (for a writer that places them itself)."""
     buf = io.BytesIO()
-    torch.save(policy_blob(net, env_config, risk_level, meta), buf)
+    torch.save(policy_blob(net, env_config, risk_level, meta, risk, n_acting_fractions), buf)
     return buf.getvalue()
 
 
 def save_policy(
     path: str | os.PathLike[str],
-    net: AgentMLP,
+    net: Net,
     env_config: EnvConfig,
     risk_level: float = 1.0,
     meta: dict[str, Any] | None = None,
+    risk: str | None = None,
+    n_acting_fractions: int = DEFAULT_ACTING_FRACTIONS,
 ) -> None:
     """Write a policy file atomically (:func:`riskmarl.io.atomic_torch_save`)."""
-    atomic_torch_save(policy_blob(net, env_config, risk_level, meta), path)
+    atomic_torch_save(policy_blob(net, env_config, risk_level, meta, risk, n_acting_fractions), path)
 
 
 def _load_weights_only(path: Path, what: str) -> Any:
@@ -127,9 +289,16 @@ def load_policy(path: str | os.PathLike[str]) -> QPolicy:
     """Load a policy file (``weights_only=True``, no fallback); a foreign file raises CheckpointError."""
     blob = load_tagged(path, POLICY_FORMAT, POLICY_VERSION, "policy file")
     try:
-        net = AgentMLP(NetSpec.from_dict(blob["net"]))
+        net = make_net(NetSpec.from_dict(blob["net"]))
         net.load_state_dict(blob["state_dict"])
         env_config = EnvConfig.from_dict(blob["env_config"])
-    except (KeyError, TypeError, RuntimeError, ValueError) as exc:
+        return QPolicy(
+            net,
+            env_config,
+            float(blob.get("risk_level", 1.0)),
+            blob.get("meta"),
+            blob.get("risk"),
+            int(blob.get("n_acting_fractions", DEFAULT_ACTING_FRACTIONS)),
+        )
+    except (KeyError, TypeError, RuntimeError, ValueError, ConfigError) as exc:
         raise CheckpointError(f"{path}: inconsistent policy file ({type(exc).__name__}: {str(exc)[:160]})") from None
-    return QPolicy(net, env_config, float(blob.get("risk_level", 1.0)), blob.get("meta"))

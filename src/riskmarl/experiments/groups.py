@@ -14,7 +14,7 @@ that is added or changed lands in the right group by itself.
 
 from __future__ import annotations
 
-from riskmarl.algos import ALGORITHMS, Algorithm
+from riskmarl.algos import ALGORITHMS, PAPER_ALGORITHMS, Algorithm
 from riskmarl.experiments.spec import BEHAVIOUR_ALGO
 
 #: A family: (n_quantiles, cql_alpha, risk_level), the fields independent and centralised share.
@@ -44,7 +44,7 @@ def is_quantile(algo: Algorithm) -> bool:
 
 
 def _names(pred: object) -> tuple[str, ...]:
-    chosen = [a for a in ALGORITHMS.values() if pred(a)]  # type: ignore[operator]
+    chosen = [ALGORITHMS[n] for n in PAPER_ALGORITHMS if pred(ALGORITHMS[n])]  # type: ignore[operator]
     return tuple(a.name for a in sorted(chosen, key=_order))
 
 
@@ -79,7 +79,8 @@ def paper_name(algo: str) -> str:
     return PAPER_NAMES.get(algo, algo)
 
 
-#: Plot families: one colour per family, shared by an algorithm and its centralised variant.
+#: Plot families: one colour per family, shared by an algorithm and its centralised variant
+#: (the implicit-quantile presets, beyond the paper, are the family ``iqn``).
 FAMILY_NAMES: dict[tuple[bool, bool, bool], str] = {
     (False, False, False): "dqn",
     (False, True, False): "qr-dqn",
@@ -94,6 +95,8 @@ def plot_family(algo: str) -> str:
     for any other name (the behaviour row)."""
     if algo not in ALGORITHMS:
         return "online"
+    if ALGORITHMS[algo].config.quantile_head == "implicit":
+        return "iqn"
     return FAMILY_NAMES.get(_order(ALGORITHMS[algo]), "online")
 
 

@@ -33,6 +33,7 @@ FAMILY_COLOURS = {
     "cql": "#1f77b4",
     "cqr": "#2ca02c",
     "cqr-cvar": "#d62728",
+    "iqn": "#9467bd",
     "online": "#000000",
 }
 UAV_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2")
