@@ -448,7 +448,7 @@ def train(
     (or starts it if the folder is new); ``overwrite`` replaces riskmarl's files of the run in
     ``out_dir`` (:class:`~riskmarl.runfolder.RunFolder` says what is refused).
     """
-    folder = RunFolder(out_dir)
+    folder = RunFolder(out_dir, normalise=_normalised)
     existing = folder.check(config.to_dict(), resume=resume, overwrite=overwrite)
     dataset = validated_dataset(dataset, config.dataset)
     sha, env_config = dataset.metadata["sha256"], dataset.env_config
@@ -488,6 +488,17 @@ def train(
         summary = _summary(config, sha, history, best, folder.path)
         folder.write_summary(summary)
     return summary
+
+
+def _normalised(kind: str, stored: dict[str, Any]) -> dict[str, Any]:
+    """A stored config or network dict with later fields at their defaults (see :class:`RunFolder`);
+    a dict that does not parse is returned as it is (the comparison then names the difference)."""
+    try:
+        if kind == "net":
+            return NetSpec.from_dict(stored).to_dict()
+        return TrainConfig.from_dict(stored).to_dict()
+    except (ConfigError, KeyError, TypeError, ValueError):
+        return stored
 
 
 def _resume(

@@ -228,7 +228,7 @@ class RiskMeasure:
         """
         check_int("n_quantiles", n_quantiles, 1)
         check_risk_level(risk_level)
-        check_measure_fits(self, n_quantiles, risk_level)
+        _check_tail(self, risk_level)
         edges = risk_level * torch.arange(0, n_quantiles + 1, dtype=torch.float64) / n_quantiles
         g = self.distortion(edges)
         g[-1] = 1.0  # g(xi) = 1 by check_measure_fits; remove its rounding
@@ -298,9 +298,12 @@ def check_measure_fits(measure: RiskMeasure, n_quantiles: int, risk_level: float
             f"risk: {measure.spec} needs a return distribution, but this model is an expected-value "
             "Q-network (n_quantiles 1); allowed: mean (or a quantile model)"
         )
-    if risk_level >= 1.0:
-        return
-    if measure.support > risk_level + 1e-12:
+    _check_tail(measure, risk_level)
+
+
+def _check_tail(measure: RiskMeasure, risk_level: float) -> None:
+    """Raise :class:`ConfigError` unless ``measure`` reads the CDF only inside ``[0, xi]``."""
+    if risk_level < 1.0 and measure.support > risk_level + 1e-12:
         raise ConfigError(
             f"risk: {measure.spec} reads the return distribution up to u = {measure.support:g}, but this "
             f"head holds only the lowest {risk_level:g} of it (risk_level {risk_level:g}); allowed: cvar:A "

@@ -40,7 +40,7 @@ import contextlib
 import json
 import os
 import random
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -258,8 +258,16 @@ class TensorBoardLogger:
 class RunFolder:
     """The files of one run in ``path`` (see the module docstring)."""
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        normalise: Callable[[str, dict[str, Any]], dict[str, Any]] | None = None,
+    ) -> None:
+        """``normalise(kind, d)``: a stored ``"config"`` or ``"net"`` dict with the fields a later
+        version added filled in by their defaults, so that a run written before them still resumes
+        (the learner passes one; without it the dicts are compared as stored)."""
         self.path = Path(path)
+        self._normalise = normalise or (lambda kind, d: d)
         self.config_path = self.path / CONFIG_FILE
         self.summary_path = self.path / SUMMARY_FILE
         self.policy_path = self.path / POLICY_FILE
@@ -328,7 +336,7 @@ class RunFolder:
                 f"out: {out} already holds a run (algo {old.get('algo')!r}, seed {old.get('seed')!r}); "
                 "allowed: --resume to continue it, --overwrite to replace it, or another --out"
             )
-        diffs = _differences(_same_run(old), _same_run(config))
+        diffs = _differences(_same_run(self._normalise("config", old)), _same_run(config))
         if diffs:
             raise ConfigError(
                 f"out: {out} holds a different run ({diffs[0]}"
@@ -406,7 +414,9 @@ class RunFolder:
         if not self.last_path.exists():
             return None
         blob = load_checkpoint(self.last_path)
-        if blob["dataset_sha256"] != sha or blob["net"] != net or _same_run(blob["config"]) != _same_run(config):
+        same_net = self._normalise("net", blob["net"]) == net
+        same_config = _same_run(self._normalise("config", blob["config"])) == _same_run(config)
+        if blob["dataset_sha256"] != sha or not same_net or not same_config:
             raise CheckpointError(
                 f"{self.last_path}: the checkpoint does not belong to this run (its config, dataset or network differ)"
             )

@@ -74,7 +74,7 @@ def test_same_seed_same_metrics_other_seed_other_metrics(tmp_path: Path, tiny_da
     assert rows[0] != rows[2]
 
 
-@pytest.mark.parametrize("algo", ["ma-ciql", "ma-ccqr-cvar"])
+@pytest.mark.parametrize("algo", ["ma-ciql", "ma-ccqr-cvar", "ma-ccqr-iqn"])
 def test_resume_gives_exactly_the_uninterrupted_metrics(tmp_path: Path, tiny_dataset: Any, algo: str) -> None:
     train(tiny_config(algo, epochs=3), tmp_path / "full", dataset=tiny_dataset, progress=False)
     train(tiny_config(algo, epochs=2), tmp_path / "cut", dataset=tiny_dataset, progress=False)

@@ -1,4 +1,4 @@
-"""``riskmarl algos``: the paper's ten algorithms with their full learner configs."""
+"""``riskmarl algos``: the paper's ten algorithms (and the implicit-quantile presets) with their full learner configs."""
 
 from __future__ import annotations
 
@@ -12,15 +12,19 @@ from riskmarl.algos import ALGORITHMS, LearnerConfig
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "algos",
-        help="list the paper's ten offline algorithms with their full configs",
+        help="list the paper's ten offline algorithms (and two beyond it) with their full configs",
         description=(
-            "List the ten algorithm presets of the offline learner (the paper's Secs. IV-V) with every "
-            "field of their LearnerConfig. Any field can be overridden in `riskmarl train` with the "
+            "List the algorithm presets of the offline learner, the paper's ten (Secs. IV-V) and the two "
+            "implicit-quantile presets ma-ciqr-iqn and ma-ccqr-iqn, with every field of their LearnerConfig. Any field can be overridden in `riskmarl train` with the "
             "flag of the same name (e.g. --cql-alpha 0.5)."
         ),
     )
     p.add_argument("--json", action="store_true", help="print one JSON object: name -> paper name, equations, config")
     p.set_defaults(func=run)
+
+
+#: Fields that only the implicit head reads (shown as "-" for fixed heads).
+IMPLICIT_ONLY = ("n_target_fractions", "fraction_sampling", "n_acting_fractions", "embedding_dim")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,6 +44,11 @@ def run(args: argparse.Namespace) -> int:
     short = {
         "n_quantiles": "N",
         "risk_level": "xi",
+        "quantile_head": "head",
+        "n_target_fractions": "N'",
+        "fraction_sampling": "sampling",
+        "n_acting_fractions": "K",
+        "embedding_dim": "E",
         "cql_alpha": "alpha",
         "mixing": "mixing",
         "lr": "lr",
@@ -57,6 +66,9 @@ def run(args: argparse.Namespace) -> int:
         cells = [name, a.paper_name, a.equations]
         for f in fields:
             v = cfg[f]
+            if f in IMPLICIT_ONLY and cfg["quantile_head"] != "implicit":
+                cells.append("-")
+                continue
             cells.append("x".join(map(str, v)) if isinstance(v, list) else f"{v:g}" if isinstance(v, float) else str(v))
         rows.append(cells)
     widths = [max(len(r[c]) for r in [head, *rows]) for c in range(len(head))]
@@ -66,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
     for r in rows:
         print(line(r))
     print()
-    print("N: quantiles (1 = expected-value Q), xi: risk level, alpha: conservative weight, tau: soft target")
-    print("update, clip: per-agent gradient norm (0 = off). See docs/algorithms.md.")
+    print("N: quantiles (1 = expected-value Q; implicit head: sampled fractions), xi: risk level, head: fixed or")
+    print("implicit (IQN), risk: the measure of the next action, N' / K / E / sampling: the implicit head's target")
+    print("fractions, acting fractions, cosines and how fractions are drawn, alpha: conservative weight, tau: soft")
+    print("target update, clip: per-agent gradient norm (0 = off). See docs/algorithms.md and docs/risk.md.")
     return 0
