@@ -1,4 +1,4 @@
-"""``riskmarl algos``: the paper's ten algorithms (and the implicit-quantile presets) with their full learner configs."""
+"""``riskmarl algos``: the paper's ten algorithms and the implicit-quantile presets, with their full configs."""
 
 from __future__ import annotations
 
@@ -15,8 +15,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="list the paper's ten offline algorithms (and two beyond it) with their full configs",
         description=(
             "List the algorithm presets of the offline learner, the paper's ten (Secs. IV-V) and the two "
-            "implicit-quantile presets ma-ciqr-iqn and ma-ccqr-iqn, with every field of their LearnerConfig. Any field can be overridden in `riskmarl train` with the "
-            "flag of the same name (e.g. --cql-alpha 0.5)."
+            "implicit-quantile presets ma-ciqr-iqn and ma-ccqr-iqn, with every field of their "
+            "LearnerConfig. Any field can be overridden in `riskmarl train` with the flag of the same "
+            "name (e.g. --cql-alpha 0.5)."
         ),
     )
     p.add_argument("--json", action="store_true", help="print one JSON object: name -> paper name, equations, config")

@@ -3,10 +3,12 @@
 - :mod:`~riskmarl.experiments.spec`: cells, grids, folder names, dataset cache keys;
 - :mod:`~riskmarl.experiments.cache`: the content-addressed dataset cache;
 - :mod:`~riskmarl.experiments.cell`: running one cell (skip, resume, failure isolation; the idle
-  cells and the trajectories that figures need);
+  cells, the trajectories that figures need and every cell's tail evaluation);
 - :mod:`~riskmarl.experiments.backends`: the local process pool and the Ray backend;
 - :mod:`~riskmarl.experiments.sweep`: the scheduler and the sweep table ``cells.csv``;
 - :mod:`~riskmarl.experiments.aggregate`: means and 95 % bootstrap intervals across seeds;
+- :mod:`~riskmarl.experiments.tails`: the cells' tail evaluations (``tail.json`` / ``tail.npz``),
+  read and summarised over seeds for the report's tail diagnostics;
 - :mod:`~riskmarl.experiments.plots`, :mod:`~riskmarl.experiments.report`: figures and reports;
 - :mod:`~riskmarl.experiments.groups`: the paper's algorithm groups, from the presets;
 - :mod:`~riskmarl.experiments.registry`: the paper's experiments as data (cells + renderer);
@@ -15,8 +17,8 @@
 - :mod:`~riskmarl.experiments.reproduce`: the paper's Figs. 4-8 and Table III as commands.
 
 Renderers read run folders only through their files (``metrics.csv``, ``summary.json``,
-``trajectory.npz``) and run no rollout; nothing here imports training internals. Every file is
-written through :mod:`riskmarl.io`.
+``trajectory.npz``, ``tail.json`` / ``tail.npz``) and run no rollout; nothing here imports
+training internals. Every file is written through :mod:`riskmarl.io`.
 """
 
 from __future__ import annotations

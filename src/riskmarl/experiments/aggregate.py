@@ -113,6 +113,14 @@ def estimate(values: Iterable[float]) -> Estimate:
     return Estimate(float(x.mean()), low, high, int(x.size))
 
 
+def ecdf(values: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The empirical CDF of ``values``: ``(x, F)`` with ``x`` the values sorted ascending and
+    ``F[k] = (k + 1) / n``, the share of values ``<= x[k]`` (ties: the last of them has the full
+    share). Empty input gives two empty arrays."""
+    x = np.sort(np.asarray(values, dtype=np.float64).ravel())
+    return x, np.arange(1, x.size + 1, dtype=np.float64) / max(x.size, 1)
+
+
 # ------------------------------------------------------------------------------- tables
 def group_rows(rows: Sequence[Mapping[str, Any]], by: Sequence[str]) -> dict[tuple[Any, ...], list[Mapping[str, Any]]]:
     """Rows by the values of the columns ``by`` (in first-seen order)."""
@@ -200,6 +208,7 @@ __all__ = [
     "bootstrap_band",
     "bootstrap_ci",
     "curve",
+    "ecdf",
     "estimate",
     "estimate_of",
     "group_rows",

@@ -8,15 +8,28 @@ A cell's run folder is ``DIR/runs/<cell name>/``: the learner's run folder (``co
 - ``error.txt``: the traceback of the last failure (removed when the cell is run again);
 - ``trajectory.npz``: for a cell with the extra ``trajectory``, the first test episode (seed
   :data:`riskmarl.evaluate.TEST_SEED`) of its final policy: ``positions [T + 1, I, 2]`` and
-  ``in_risk_region [T, I]`` (what Fig. 6 draws).
+  ``in_risk_region [T, I]`` (what Fig. 6 draws);
+- ``tail.npz`` / ``tail.json``: for a train or behaviour cell, the *tail evaluation* of its final
+  policy (a train cell's ``policy.pt``, a behaviour cell's behaviour policy beside its dataset) on
+  the cell's test episodes (:func:`evaluation_settings`: the episodes and seed of the per-epoch
+  evaluation), one rollout with the UAVs' cells recorded. ``tail.npz``: ``episode_returns [E]``
+  (raw units, not divided by 1000), ``visit_counts [grid, grid]`` (indexed ``[x, y]``,
+  :func:`riskmarl.evaluate.visit_counts`), the tail metrics as scalars and ``dataset_worst``;
+  ``tail.json``: the tail metrics (:func:`riskmarl.evaluate.tail_metrics`: CVaR at 5, 15 and 25 %
+  divided by 1000, and ``worse_than_data``, the test episodes that returned less than the worst
+  complete episode of the cell's dataset), ``dataset_worst`` (that episode's return / 1000, null
+  for a dataset without a complete episode), ``episodes``, ``eval_seed``. ``tail.json`` is written
+  last: it marks the evaluation as complete. A cell whose trainer saved no policy has none.
 
 A behaviour cell evaluates the dataset's behaviour policy, an idle cell the idle policy (every UAV
 hovers and serves no device; no dataset): each writes a one-row ``metrics.csv`` (epoch 0) and
 ``summary.json`` like a trained run, so reports read every kind the same way.
 
-``summary.json`` present (and every extra computed) means finished: the cell is skipped; a
-finished cell that lacks an extra computes only that. Otherwise, if ``checkpoints/last.pt``
-exists, training resumes from it (``train(..., resume=True)``); if not, it starts afresh. While a
+``summary.json`` present (and every extra and the tail evaluation computed) means finished: the
+cell is skipped; a finished cell that lacks an extra or the tail files (one from an older
+version) computes only that, without training again (:func:`missing_extras`). Otherwise, if
+``checkpoints/last.pt`` exists, training resumes from it (``train(..., resume=True)``); if not,
+it starts afresh. While a
 cell runs, its lock ``DIR/locks/<cell name>.lock`` is held, so that two sweeps on one folder never
 train the same cell at once. Every file is written through :mod:`riskmarl.io` (atomically).
 """
@@ -26,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import math
 import os
 import time
 import traceback
@@ -36,8 +50,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from riskmarl.errors import CheckpointError, ConfigError
-from riskmarl.experiments.cache import CollectFn, ensure_dataset
-from riskmarl.experiments.spec import LEARNER_KEYS_SET_BY_SWEEP, CellSpec
+from riskmarl.experiments.cache import CollectFn, cached_dataset_path, ensure_dataset
+from riskmarl.experiments.spec import LEARNER_KEYS_SET_BY_SWEEP, CellSpec, dataset_key
 from riskmarl.io import atomic_path, atomic_write_json, atomic_write_text, read_metrics_csv, write_metrics_csv
 
 CELL_FILE = "cell.json"
@@ -47,9 +61,15 @@ SUMMARY_FILE = "summary.json"
 METRICS_FILE = "metrics.csv"
 POLICY_FILE = "policy.pt"
 TRAJECTORY_FILE = "trajectory.npz"
+TAIL_FILE = "tail.json"
+TAIL_ARRAYS_FILE = "tail.npz"
 LAST_CHECKPOINT = Path("checkpoints") / "last.pt"
-#: The file each extra (:data:`riskmarl.experiments.spec.EXTRAS`) writes into the run folder.
-EXTRA_FILES: dict[str, str] = {"trajectory": TRAJECTORY_FILE}
+#: The output name of the tail evaluation: computed for every train and behaviour cell that has a
+#: policy, like an extra that no experiment needs to ask for (:func:`cell_outputs`).
+TAIL = "tail"
+#: The file each extra (:data:`riskmarl.experiments.spec.EXTRAS`) and the tail evaluation write
+#: into the run folder (the one whose presence marks the output as computed).
+EXTRA_FILES: dict[str, str] = {"trajectory": TRAJECTORY_FILE, TAIL: TAIL_FILE}
 
 
 class Trainer(Protocol):
@@ -225,12 +245,126 @@ def record_trajectory(cell: CellSpec, run_dir: Path) -> None:
         )
 
 
-#: How each extra is computed from a finished run folder.
-EXTRA_FUNCTIONS: dict[str, Callable[[CellSpec, Path], None]] = {"trajectory": record_trajectory}
+def out_of(run_dir: Path) -> Path:
+    """The sweep folder ``DIR`` of a run folder ``DIR/runs/<cell name>`` (:func:`run_dir_of`)."""
+    return run_dir.parent.parent
+
+
+def cached_cell_dataset(cell: CellSpec, run_dir: Path) -> Path | None:
+    """The cell's dataset if it is in the sweep's cache (collects nothing); None if it is not, or
+    if the cell needs no dataset."""
+    if not cell.needs_dataset():
+        return None
+    key = dataset_key(cell.env_config(), cell.data_params())
+    return cached_dataset_path(out_of(run_dir) / "datasets", key)
+
+
+def tail_policy_path(cell: CellSpec, run_dir: Path) -> Path | None:
+    """The policy file the tail evaluation of ``cell`` rolls out: a train cell's ``policy.pt``, a
+    behaviour cell's behaviour policy beside its (cached) dataset. None for an idle cell, and when
+    the file does not exist (a trainer that saves no policy): such a cell has no tail evaluation."""
+    if cell.kind == "train":
+        path = run_dir / POLICY_FILE
+    elif cell.kind == "behaviour":
+        from riskmarl.data import behaviour_policy_path
+
+        dataset = cached_cell_dataset(cell, run_dir)
+        if dataset is None:
+            return None
+        path = Path(behaviour_policy_path(dataset))
+    else:
+        return None
+    return path if path.is_file() else None
+
+
+def dataset_worst_return(dataset: Path) -> float | None:
+    """The return / 1000 of the worst complete episode of ``dataset`` (its card's
+    ``behaviour_return.min``); None for a dataset without a complete episode."""
+    from riskmarl.data import dataset_card, load_dataset
+
+    worst = float(dataset_card(load_dataset(dataset))["behaviour_return"]["min"])
+    return None if math.isnan(worst) else worst
+
+
+def record_tail(cell: CellSpec, run_dir: Path) -> None:
+    """The tail evaluation: one rollout of the cell's final policy (:func:`tail_policy_path`) on
+    its test episodes with the UAVs' cells recorded, written as ``tail.npz`` and then
+    ``tail.json`` (see the module docstring). The dataset must be in the sweep's cache."""
+    from riskmarl.evaluate import rollout, visit_counts
+    from riskmarl.policy import load_policy
+
+    policy_path = tail_policy_path(cell, run_dir)
+    if policy_path is None:
+        raise CheckpointError(f"{run_dir}: tail evaluation: expected a policy file of the {cell.kind} cell, found none")
+    dataset = cached_cell_dataset(cell, run_dir)
+    if dataset is None:
+        raise CheckpointError(f"{run_dir}: tail evaluation: expected the cell's dataset in the cache, found none")
+    worst = dataset_worst_return(dataset)
+    episodes, eval_seed = evaluation_settings(cell)
+    env = cell.env_config()
+    result = rollout(load_policy(policy_path), env, episodes=episodes, seed=eval_seed, record_positions=True)
+    assert result.positions is not None
+    write_tail(
+        run_dir,
+        result.episode_returns(),
+        visit_counts(result.positions, env.grid_size),
+        result.tail_metrics(dataset_worst=worst),
+        worst,
+        eval_seed,
+        policy_path.name,
+    )
+
+
+def write_tail(
+    run_dir: Path,
+    episode_returns: np.ndarray,
+    counts: np.ndarray,
+    metrics: Mapping[str, float],
+    dataset_worst: float | None,
+    eval_seed: int,
+    policy: str = POLICY_FILE,
+) -> None:
+    """Write a tail evaluation into ``run_dir``: ``tail.npz`` (``episode_returns [E]`` raw,
+    ``visit_counts [grid, grid]``, the ``metrics`` and ``dataset_worst`` as scalars, NaN for
+    none), then ``tail.json`` (the ``metrics``, ``dataset_worst``, ``episodes``, ``eval_seed``,
+    ``policy``: the evaluated file's name), each atomically."""
+    from riskmarl.evaluate import TAIL_LEVELS
+
+    returns = np.asarray(episode_returns, dtype=np.float64)
+    arrays: dict[str, Any] = {
+        "episode_returns": returns,
+        "visit_counts": np.asarray(counts, dtype=np.int64),
+        "tail_levels": np.asarray(TAIL_LEVELS, dtype=np.float64),
+        "dataset_worst": np.float64(math.nan if dataset_worst is None else dataset_worst),
+        "eval_seed": np.int64(eval_seed),
+        **{key: np.float64(value) for key, value in metrics.items()},
+    }
+    with atomic_path(run_dir / TAIL_ARRAYS_FILE) as tmp, open(tmp, "wb") as handle:
+        np.savez(handle, **arrays)
+    record = {k: float(v) for k, v in metrics.items()}
+    info = {**record, "dataset_worst": dataset_worst, "episodes": int(returns.size), "eval_seed": int(eval_seed)}
+    atomic_write_json(run_dir / TAIL_FILE, {**info, "policy": policy})
+
+
+#: How each extra (and the tail evaluation) is computed from a finished run folder.
+EXTRA_FUNCTIONS: dict[str, Callable[[CellSpec, Path], None]] = {"trajectory": record_trajectory, TAIL: record_tail}
+
+
+def cell_outputs(cell: CellSpec, run_dir: Path) -> tuple[str, ...]:
+    """What ``cell`` computes from its finished run besides its metrics: its extras, then the tail
+    evaluation (:data:`TAIL`) if it has a policy to evaluate (:func:`tail_policy_path`)."""
+    tail = (TAIL,) if tail_policy_path(cell, run_dir) is not None else ()
+    return (*cell.extras, *tail)
 
 
 def missing_extras(run_dir: Path, cell: CellSpec) -> list[str]:
-    return [e for e in cell.extras if not (run_dir / EXTRA_FILES[e]).is_file()]
+    """The outputs (:func:`cell_outputs`) whose files are not in ``run_dir`` yet (for the tail
+    evaluation: ``tail.json`` or ``tail.npz``)."""
+
+    def files(output: str) -> tuple[str, ...]:
+        return (EXTRA_FILES[output], TAIL_ARRAYS_FILE) if output == TAIL else (EXTRA_FILES[output],)
+
+    return [e for e in cell_outputs(cell, run_dir) if not all((run_dir / f).is_file() for f in files(e))]
 
 
 def run_dir_of(out: str | os.PathLike[str], cell: CellSpec) -> Path:
@@ -314,7 +448,9 @@ def execute_cell(
                 missing = missing_extras(run_dir, cell)
                 if not missing:
                     return {"name": cell.name, "status": "skipped", "error": "", "wall_s": 0.0}
-                for extra in missing:  # a finished run that another experiment asked for more
+                if TAIL in missing and cell.needs_dataset():  # the tail needs the dataset's worst episode
+                    ensure_dataset(out_path / "datasets", cell.env_config(), cell.data_params(), collect=collect)
+                for extra in missing:  # a finished run that another experiment (or version) asked for more
                     EXTRA_FUNCTIONS[extra](cell, run_dir)
                 return _done(run_dir, cell, start)
             run_dir.mkdir(parents=True, exist_ok=True)
@@ -332,7 +468,7 @@ def execute_cell(
                     engine.train(cell, dataset, run_dir, resume=(run_dir / LAST_CHECKPOINT).is_file())
             if not is_finished(run_dir):
                 raise CheckpointError(f"{run_dir}: training returned but wrote no {SUMMARY_FILE}")
-            for extra in cell.extras:
+            for extra in cell_outputs(cell, run_dir):  # all again: files of an earlier attempt are stale
                 EXTRA_FUNCTIONS[extra](cell, run_dir)
             atomic_write_json(run_dir / CELL_FILE, cell.to_dict())  # in case the learner rewrote the folder
             return _done(run_dir, cell, start)
@@ -391,14 +527,20 @@ __all__ = [
     "METRICS_FILE",
     "POLICY_FILE",
     "SUMMARY_FILE",
+    "TAIL",
+    "TAIL_ARRAYS_FILE",
+    "TAIL_FILE",
     "TRAIN_FIELDS_SET_BY_SWEEP",
     "TRAJECTORY_FILE",
     "LearnerTrainer",
     "Trainer",
     "build_train_config",
+    "cached_cell_dataset",
+    "cell_outputs",
     "cell_row",
     "cell_status",
     "check_cell_file",
+    "dataset_worst_return",
     "evaluate_idle",
     "execute_cell",
     "idle_actions",
@@ -407,11 +549,14 @@ __all__ = [
     "learner_classes",
     "learner_field_names",
     "missing_extras",
+    "out_of",
     "record_failure",
+    "record_tail",
     "record_trajectory",
     "run_dir_of",
     "try_lock",
     "validate_for_collector",
     "validate_for_learner",
     "write_evaluation",
+    "write_tail",
 ]

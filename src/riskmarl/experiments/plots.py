@@ -4,7 +4,9 @@ Each ``*_figure`` function only draws: it returns a :class:`~matplotlib.figure.F
 nothing. :func:`save` writes a figure twice, as ``<stem>.png`` (150 dpi) and ``<stem>.pdf``, each
 atomically (:func:`riskmarl.io.atomic_path`); ``plot_*`` draw and save. Curves show the mean over
 seeds as a line and the 95 % bootstrap band (:mod:`riskmarl.experiments.aggregate`) as a shaded
-area; trade-off points show the mean with the interval as error bars. Colours and line styles come
+area; trade-off points show the mean with the interval as error bars. The tail diagnostics draw the
+empirical CDF of pooled test-episode returns (:func:`ecdf_figure`) and heatmaps of the share of
+visits per cell with the risk region outlined (:func:`visits_figure`). Colours and line styles come
 from the algorithms' presets (:func:`riskmarl.experiments.groups.plot_family`).
 """
 
@@ -17,11 +19,12 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from riskmarl.envs import EnvConfig
-from riskmarl.experiments.aggregate import Curve, Estimate
+from riskmarl.experiments.aggregate import Curve, Estimate, ecdf
 from riskmarl.experiments.groups import centralised, plot_family
 from riskmarl.io import atomic_path
 
@@ -215,18 +218,130 @@ def plot_trajectories(
     return save(trajectories_figure(config, panels, suptitle), stem)
 
 
+@dataclass(frozen=True)
+class EcdfPanel:
+    """One axes of an ECDF figure: per algorithm its values (returns / 1000), and a reference
+    value drawn as a vertical dashed line (the dataset's worst episode; None: no line)."""
+
+    title: str
+    lines: Sequence[tuple[str, str, np.ndarray]]  # (algo preset name, label, values [n])
+    reference: float | None = None
+    reference_label: str = "dataset's worst episode"
+
+
+def _grid_shape(n: int, max_cols: int = 3) -> tuple[int, int]:
+    cols = max(1, min(n, max_cols))
+    return math.ceil(n / cols), cols
+
+
+def ecdf_figure(panels: Sequence[EcdfPanel], xlabel: str = "test episode return / 1000", suptitle: str = "") -> Figure:
+    """The empirical CDF of each algorithm's values as a step line (the share of values <= x),
+    in the algorithm's colour and line style, one axes per panel (at most three per row)."""
+    n_rows, n_cols = _grid_shape(len(panels))
+    fig = Figure(figsize=(6.0 * n_cols, 4.2 * n_rows))
+    axes = fig.subplots(n_rows, n_cols, squeeze=False).ravel()
+    for ax, panel in zip(axes, panels, strict=False):
+        for algo, label, values in panel.lines:
+            x, f = ecdf(values)
+            if x.size == 0:
+                continue
+            # From F = 0 left of the smallest value, a step up at every value.
+            xs, fs = np.concatenate([x[:1], x]), np.concatenate([[0.0], f])
+            ax.step(xs, fs, where="post", label=label, linewidth=1.5, **style_of(algo))  # type: ignore[arg-type]
+        if panel.reference is not None:
+            ax.axvline(panel.reference, color="black", linestyle="--", linewidth=1.0, label=panel.reference_label)
+        ax.set_title(panel.title, fontsize=10)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("share of test episodes with return <= x")
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    for ax in axes[len(panels) :]:
+        ax.set_visible(False)
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=11)
+    return fig
+
+
+def risk_outline(cells: Sequence[tuple[int, int]]) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """The boundary of a set of grid cells (each drawn as the unit square around its centre
+    ``(x, y)``): the cell sides that border a cell outside the set, as line segments."""
+    inside = set(cells)
+    segments: list[tuple[tuple[float, float], tuple[float, float]]] = []
+    for x, y in sorted(inside):
+        lo_x, hi_x, lo_y, hi_y = x - 0.5, x + 0.5, y - 0.5, y + 0.5
+        if (x - 1, y) not in inside:
+            segments.append(((lo_x, lo_y), (lo_x, hi_y)))
+        if (x + 1, y) not in inside:
+            segments.append(((hi_x, lo_y), (hi_x, hi_y)))
+        if (x, y - 1) not in inside:
+            segments.append(((lo_x, lo_y), (hi_x, lo_y)))
+        if (x, y + 1) not in inside:
+            segments.append(((lo_x, hi_y), (hi_x, hi_y)))
+    return segments
+
+
+@dataclass(frozen=True)
+class VisitPanel:
+    """One heatmap: the share of visits per cell, ``share [grid, grid]`` indexed ``[x, y]``."""
+
+    title: str
+    share: np.ndarray
+
+
+def visits_figure(rows: Sequence[tuple[EnvConfig, Sequence[VisitPanel]]], suptitle: str = "") -> Figure:
+    """Small multiples of visit heatmaps: one row per ``(config, panels)`` (a setting), one axes
+    per panel (an algorithm), one colour scale for all, with the config's risk region outlined in
+    red and its devices as crosses."""
+    n_cols = max(len(panels) for _, panels in rows)
+    fig = Figure(figsize=(3.3 * n_cols + 1.2, 3.5 * len(rows)))
+    axes = fig.subplots(len(rows), n_cols, squeeze=False)
+    vmax = max((float(np.max(p.share)) for _, panels in rows for p in panels), default=0.0) or 1.0
+    image = None
+    for (config, panels), row_axes in zip(rows, axes, strict=True):
+        g = config.grid_size
+        dev = np.asarray(config.devices)
+        outline = risk_outline(config.risk_cells)
+        for ax, panel in zip(row_axes, panels, strict=False):
+            share = np.asarray(panel.share)
+            assert share.shape == (g, g), share.shape  # [x, y]
+            # imshow draws [row, column] = [y, x]; origin lower puts y = 0 at the bottom.
+            image = ax.imshow(
+                share.T, origin="lower", cmap="viridis", vmin=0.0, vmax=vmax, extent=(-0.5, g - 0.5, -0.5, g - 0.5)
+            )
+            ax.add_collection(LineCollection(outline, colors="#ff3030", linewidths=1.6, zorder=3))
+            ax.scatter(dev[:, 0], dev[:, 1], marker="x", s=28, color="white", linewidths=1.2, zorder=4)
+            ax.set_xlim(-0.5, g - 0.5)
+            ax.set_ylim(-0.5, g - 0.5)
+            ax.set_xticks(range(0, g, max(1, g // 5)))
+            ax.set_yticks(range(0, g, max(1, g // 5)))
+            ax.set_title(panel.title, fontsize=8)
+        for ax in row_axes[len(panels) :]:
+            ax.set_visible(False)
+    if image is not None:
+        fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8, label="share of UAV-steps")
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=11)
+    return fig
+
+
 __all__ = [
     "FIGURE_SUFFIXES",
     "CurvePanel",
+    "EcdfPanel",
     "TradeoffPoint",
     "TrajectoryPanel",
+    "VisitPanel",
     "curves_figure",
+    "ecdf_figure",
     "figure_paths",
     "plot_curves",
     "plot_tradeoff",
     "plot_trajectories",
+    "risk_outline",
     "save",
     "style_of",
     "tradeoff_figure",
     "trajectories_figure",
+    "visits_figure",
 ]

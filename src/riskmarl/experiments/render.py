@@ -1,11 +1,18 @@
 """Renderers: the finished run folders of a reproduction -> report blocks and artifacts.
 
 A renderer reads (``metrics.csv`` and ``summary.json`` through the cells' rows, the idle cells'
-``metrics.csv``, Fig. 6's ``trajectory.npz``) and returns what the report shows: Markdown blocks
+``metrics.csv``, Fig. 6's ``trajectory.npz``, every cell's ``tail.json`` / ``tail.npz``) and returns
+what the report shows: Markdown blocks
 (:mod:`riskmarl.experiments.report`) and *artifacts*, the content of the files beside the report
 (a figure, a table as CSV rows or Markdown text). It runs no rollout, trains nothing and writes
 nothing: :mod:`riskmarl.experiments.writer` writes the artifacts and the report. Rendering the
 same folder twice gives the same report.
+
+Every renderer ends its section with the *tail diagnostics* (:func:`tail_section`), since the
+paper's claims are about the tail of the returns and a table of means hides it: a table of CVaR at
+0.05, 0.15 and 0.25 and of the test episodes worse than the dataset's worst episode (mean and 95 %
+interval over seeds, per algorithm and setting), the empirical CDF of the pooled test-episode
+returns, and heatmaps of the cells the final policies visit.
 
 :func:`render_report` renders every experiment recorded in a folder's ledger
 (``reproduce.json``); :func:`report_blocks` adds the header of each section (the command, the
@@ -30,21 +37,35 @@ from riskmarl import __version__
 from riskmarl.envs import resolve
 from riskmarl.experiments import report as rp
 from riskmarl.experiments.aggregate import Curve, Estimate, aggregate, curve, estimate_of
-from riskmarl.experiments.cell import METRICS_FILE, TRAJECTORY_FILE, run_dir_of
+from riskmarl.experiments.cell import METRICS_FILE, TAIL_FILE, TRAJECTORY_FILE, run_dir_of
 from riskmarl.experiments.groups import CENTRAL_OF, CONSERVATIVE_QUANTILE_INDEPENDENT, PLAIN_INDEPENDENT, paper_name
 from riskmarl.experiments.paper import PAPER_CLAIMS, PAPER_TABLE3
 from riskmarl.experiments.plots import (
     CurvePanel,
+    EcdfPanel,
     TradeoffPoint,
     TrajectoryPanel,
+    VisitPanel,
     curves_figure,
+    ecdf_figure,
     figure_paths,
     tradeoff_figure,
     trajectories_figure,
+    visits_figure,
 )
 from riskmarl.experiments.registry import EXPERIMENT_DEFS, EXPERIMENTS, Experiment, Profile, Setting
 from riskmarl.experiments.spec import BEHAVIOUR_ALGO, CellSpec
 from riskmarl.experiments.sweep import table_rows
+from riskmarl.experiments.tails import (
+    TAIL_CVAR_KEYS,
+    TAIL_LABELS,
+    WORSE_KEY,
+    TailGroup,
+    read_tail,
+    share_in,
+    tail_csv_row,
+    visit_share,
+)
 from riskmarl.io import read_metrics_csv
 
 #: Metrics aggregated over seeds in every table.
@@ -130,6 +151,20 @@ class Context:
                 out.append(read_metrics_csv(run_dir_of(self.out, cell) / METRICS_FILE, missing_ok=True))
         return out
 
+    def tail_group(self, algo: str, setting: Setting) -> TailGroup:
+        """The tail evaluations of ``algo``'s cells at ``setting`` (every seed that has one), and
+        the cells without one, with why."""
+        records, missing = [], []
+        for cell, row in zip(self.cells, self.rows, strict=True):
+            if cell.algo != algo or not _matches(cell, setting):
+                continue
+            record = read_tail(run_dir_of(self.out, cell)) if row["status"] == "done" else None
+            if record is not None:
+                records.append(record)
+            else:
+                missing.append((cell.name, _why_no_tail(row, run_dir_of(self.out, cell))))
+        return TailGroup(algo, records, missing)
+
     def idle_point(self, scenario: str) -> tuple[float, float] | None:
         """(sum-power in W, sum-AoI) that the idle cell of ``scenario`` measured; None if it is not done."""
         for cell, row in zip(self.idle_cells, self.idle_rows, strict=True):
@@ -154,6 +189,19 @@ def _at(s: Setting, scenario: str, fraction: Any, power_weight: Any, risk_penalt
         and math.isclose(float(fraction), s.fraction)
         and math.isclose(float(power_weight), s.power_weight)
         and math.isclose(float(risk_penalty), s.risk_penalty)
+    )
+
+
+def _why_no_tail(row: dict[str, Any], run_dir: Path) -> str:
+    if row["status"] == "failed":
+        return f"the cell failed ({row['error']})" if row.get("error") else "the cell failed"
+    if row["status"] != "done":
+        return "the cell has not finished"
+    if (run_dir / TAIL_FILE).is_file():
+        return f"its {TAIL_FILE} / tail.npz is missing or unreadable: delete both and run the same command again"
+    return (
+        f"the cell finished without {TAIL_FILE} (a run folder from an older version, or a trainer that saved "
+        "no policy): run the same command again to compute it without retraining"
     )
 
 
@@ -418,7 +466,12 @@ def render_curves(ctx: Context) -> Rendered:
         ),
     ]
     blocks += _curve_comparison(ctx, settings, curves_by)
-    return Rendered(blocks, [fig_artifact, *table_artifacts], rp.markdown_table(table.columns, table.rows))
+    tail_blocks, tail_artifacts = tail_section(ctx)
+    return Rendered(
+        blocks + tail_blocks,
+        [fig_artifact, *table_artifacts, *tail_artifacts],
+        rp.markdown_table(table.columns, table.rows),
+    )
 
 
 def _curve_comparison(
@@ -525,7 +578,12 @@ def render_tradeoff(ctx: Context) -> Rendered:
         rp.Para("Our numbers for the paper's claims (computed, not tuned):"),
         rp.Bullets(items),
     ]
-    return Rendered(blocks, [fig_artifact, *table_artifacts], rp.markdown_table(table.columns, table.rows))
+    tail_blocks, tail_artifacts = tail_section(ctx)
+    return Rendered(
+        blocks + tail_blocks,
+        [fig_artifact, *table_artifacts, *tail_artifacts],
+        rp.markdown_table(table.columns, table.rows),
+    )
 
 
 def render_trajectories(ctx: Context) -> Rendered:
@@ -576,7 +634,8 @@ def render_trajectories(ctx: Context) -> Rendered:
         )
     if items:
         blocks += [rp.Para("Our numbers for the paper's claims (computed, not tuned):"), rp.Bullets(items)]
-    return Rendered(blocks, artifacts, rp.markdown_table(table.columns, table.rows))
+    tail_blocks, tail_artifacts = tail_section(ctx)
+    return Rendered(blocks + tail_blocks, artifacts + tail_artifacts, rp.markdown_table(table.columns, table.rows))
 
 
 def render_table3(ctx: Context) -> Rendered:
@@ -657,7 +716,186 @@ def render_table3(ctx: Context) -> Rendered:
             + "."
         ),
     ]
-    return Rendered(blocks, artifacts, text)
+    tail_blocks, tail_artifacts = tail_section(ctx)
+    return Rendered(blocks + tail_blocks, artifacts + tail_artifacts, text)
+
+
+# ---------------------------------------------------------------------------- tail diagnostics
+#: Setting parameters that may tell an experiment's settings apart, in column order.
+SETTING_KEYS = ("scenario", "fraction", "power_weight", "risk_penalty")
+#: At most this many cells without a tail evaluation are named in a section.
+MAX_LISTED_MISSING = 20
+
+
+def _varying_keys(settings: Sequence[Setting]) -> list[str]:
+    """The setting parameters whose values differ between ``settings`` (the table's key columns)."""
+    return [k for k in SETTING_KEYS if len({getattr(s, k) for s in settings}) > 1]
+
+
+def _setting_title(s: Setting) -> str:
+    return f"{s.scenario}, {100 * s.fraction:g} % dataset, lambda = {s.power_weight:g}, P_risk = {s.risk_penalty:g}"
+
+
+def _tail_folder(ctx: Context) -> str:
+    """Where the tail diagnostics' files go: ``<exp>/tail/`` (apart from the paper's figure and table)."""
+    return f"{ctx.folder}/tail"
+
+
+def _tail_algos(ctx: Context) -> list[str]:
+    """The algorithms of the tail diagnostics: the experiment's, after the online row if it has one."""
+    return [BEHAVIOUR_ALGO, *ctx.exp.algos] if ctx.exp.online_row else list(ctx.exp.algos)
+
+
+def _worse_text(group: TailGroup) -> str:
+    """``mean ± h of E`` episodes worse than the dataset's worst (mean over seeds)."""
+    est = group.estimate(WORSE_KEY)
+    if not est.n:
+        return "n/a"
+    episodes = group.episodes()
+    return f"{est.format(1)} of {'/'.join(map(str, episodes))}"
+
+
+def _tail_table(
+    ctx: Context, settings: Sequence[Setting], groups: dict[tuple[str, Setting], TailGroup]
+) -> tuple[rp.Table, list[Artifact]]:
+    """Per setting and algorithm: CVaR at 0.05 / 0.15 / 0.25 (mean ± CI over seeds), the episodes
+    worse than the dataset's worst, the dataset's worst, n; also as CSV and Markdown files."""
+    keys = _varying_keys(settings)
+    columns = ["algorithm", *keys, *(TAIL_LABELS[k] for k in (*TAIL_CVAR_KEYS, WORSE_KEY)), "dataset's worst", "n"]
+    rows_md: list[list[str]] = []
+    csv_rows: list[dict[str, Any]] = []
+    for s in settings:
+        for algo in _tail_algos(ctx):
+            group = groups[(algo, s)]
+            worst = group.dataset_worst()
+            rows_md.append(
+                [
+                    _label(algo),
+                    *(_setting_value(s, k) for k in keys),
+                    *(group.estimate(k).format(4) for k in TAIL_CVAR_KEYS),
+                    _worse_text(group),
+                    "n/a" if worst is None else f"{worst:.4f}",
+                    str(group.n),
+                ]
+            )
+            setting = {k: getattr(s, k) for k in SETTING_KEYS}
+            csv_rows.append({"algorithm": _label(algo), "algo": algo, **setting, **tail_csv_row(group)})
+    stem = f"{_tail_folder(ctx)}/{ctx.exp.name}_tail"
+    table = rp.Table(
+        columns,
+        rows_md,
+        caption="Tail of the final policies' test returns (returns / 1000): CVaR_xi is the mean of the worst "
+        "ceil(xi E) of the E test episodes; 'worse than the dataset's worst' counts the test episodes whose "
+        "return is below the worst complete episode of the training dataset (n/a: the dataset holds no complete "
+        "episode, e.g. a slice shorter than one episode). Mean ± half-width of the 95 % "
+        f"bootstrap interval over training seeds; n = seeds with a tail evaluation. Also in `{stem}.csv`.",
+    )
+    return table, [
+        CsvArtifact(f"{stem}.csv", csv_rows),
+        TextArtifact(f"{stem}.md", rp.markdown_table(columns, rows_md) + "\n"),
+    ]
+
+
+def _ecdf_image(
+    ctx: Context, settings: Sequence[Setting], groups: dict[tuple[str, Setting], TailGroup]
+) -> tuple[rp.Image, FigureArtifact]:
+    panels = []
+    for s in settings:
+        lines = []
+        for algo in _tail_algos(ctx):
+            group = groups[(algo, s)]
+            if group.n:
+                returns = group.pooled_returns()
+                lines.append((algo, f"{_label(algo)} (n={group.n}, {returns.size} episodes)", returns))
+        worst = next(
+            (g.dataset_worst() for (_, t), g in groups.items() if t == s and g.dataset_worst() is not None), None
+        )
+        panels.append(EcdfPanel(_setting_title(s), lines, worst))
+    artifact = FigureArtifact(
+        f"{_tail_folder(ctx)}/{ctx.exp.name}_ecdf",
+        ecdf_figure(panels, suptitle=f"{ctx.exp.paper} (ours): tail of the returns"),
+    )
+    png = next(p for p in artifact.files if p.endswith(".png"))
+    caption = (
+        f"{ctx.exp.paper} (ours): empirical CDF of the test-episode returns of the final policies (all seeds' "
+        "test episodes pooled, returns / 1000); the left end is the tail. Dashed: the return of the training "
+        "dataset's worst complete episode."
+    )
+    return rp.Image(png, caption, links=artifact.files), artifact
+
+
+def _visits_image(
+    ctx: Context, settings: Sequence[Setting], groups: dict[tuple[str, Setting], TailGroup]
+) -> tuple[rp.Image, FigureArtifact] | None:
+    rows = []
+    for s in settings:
+        env = resolve(s.scenario, power_weight=s.power_weight, risk_penalty=s.risk_penalty)
+        panels = []
+        for algo in _tail_algos(ctx):
+            visits = groups[(algo, s)].visits()
+            if visits is None or visits.shape != (env.grid_size, env.grid_size):
+                continue
+            in_risk = 100.0 * share_in(visits, env.risk_cells)
+            title = f"{_label(algo)}: {in_risk:.1f} % in risk region"
+            if len(settings) > 1:
+                title = f"{title}\n{', '.join(f'{k} {_setting_value(s, k)}' for k in _varying_keys(settings))}"
+            panels.append(VisitPanel(title, visit_share(visits)))
+        if panels:
+            rows.append((env, panels))
+    if not rows:
+        return None
+    artifact = FigureArtifact(
+        f"{_tail_folder(ctx)}/{ctx.exp.name}_visits",
+        visits_figure(rows, suptitle=f"{ctx.exp.paper} (ours): where the final policies fly"),
+    )
+    png = next(p for p in artifact.files if p.endswith(".png"))
+    caption = (
+        f"{ctx.exp.paper} (ours): share of UAV-steps in each cell on the test episodes (every UAV, step and "
+        "seed of the final policies), one panel per algorithm"
+        + (" and setting (rows)" if len(rows) > 1 else "")
+        + "; outlined in red: the risk region; crosses: the devices."
+    )
+    return rp.Image(png, caption, links=artifact.files), artifact
+
+
+def tail_section(ctx: Context) -> tuple[list[rp.Block], list[Artifact]]:
+    """The tail diagnostics of an experiment (every renderer ends with them): a heading, the tail
+    table (also ``<exp>/tail/<exp>_tail.csv`` and ``.md``), the ECDF of the returns and the visit
+    heatmaps (figures ``<exp>/tail/<exp>_ecdf`` and ``<exp>/tail/<exp>_visits``), and the cells
+    that have no tail evaluation, with why (the first :data:`MAX_LISTED_MISSING`). Reads
+    ``tail.json`` / ``tail.npz`` only; a cell without them is named, not fatal."""
+    settings = ctx.exp.settings(ctx.profile)
+    groups = {(algo, s): ctx.tail_group(algo, s) for s in settings for algo in _tail_algos(ctx)}
+    blocks: list[rp.Block] = [rp.Heading(f"{ctx.exp.paper}: tail diagnostics", 3)]
+    missing = [f"`{name}`: {why}" for g in groups.values() for name, why in g.missing]
+    n_missing = len(missing)
+    if n_missing > MAX_LISTED_MISSING:
+        missing = [*missing[:MAX_LISTED_MISSING], f"... and {n_missing - MAX_LISTED_MISSING} more (see `cells.csv`)"]
+    if not any(g.n for g in groups.values()):
+        blocks.append(rp.Para("No cell of this experiment has a tail evaluation (`tail.json`) yet."))
+        if missing:
+            blocks.append(rp.Bullets(missing))
+        return blocks, []
+    table, artifacts = _tail_table(ctx, settings, groups)
+    image, ecdf_artifact = _ecdf_image(ctx, settings, groups)
+    blocks += [table, image]
+    artifacts.append(ecdf_artifact)
+    visits = _visits_image(ctx, settings, groups)
+    if visits is not None:
+        blocks.append(visits[0])
+        artifacts.append(visits[1])
+    items = []
+    for s in settings:
+        best = [(a, groups[(a, s)].estimate("return_cvar_05")) for a in _tail_algos(ctx)]
+        best = [(a, e) for a, e in best if e.n]
+        if best:
+            algo, est = max(best, key=lambda ae: ae[1].mean)
+            where = f"{_setting_title(s)}: " if len(settings) > 1 else ""
+            items.append(f"{where}best CVaR_0.05 return: {_label(algo)} ({est.format(4)})")
+    blocks += [rp.Para("The best tail, by our numbers:"), rp.Bullets(items)]
+    if missing:
+        blocks += [rp.Para(f"Cells without a tail evaluation ({n_missing}), left out above:"), rp.Bullets(missing)]
+    return blocks, artifacts
 
 
 #: The renderers by :attr:`Experiment.renderer`.
@@ -673,6 +911,7 @@ __all__ = [
     "GROUP_KEYS",
     "METRICS",
     "RENDERERS",
+    "SETTING_KEYS",
     "TITLE",
     "Artifact",
     "Context",
@@ -690,4 +929,5 @@ __all__ = [
     "render_tradeoff",
     "render_trajectories",
     "report_blocks",
+    "tail_section",
 ]
