@@ -426,7 +426,7 @@ def policy_from_checkpoint(path: str | os.PathLike[str]) -> QPolicy:
         config = TrainConfig.from_dict(blob["config"])
     except (KeyError, TypeError, RuntimeError, ValueError, ConfigError) as exc:
         raise CheckpointError(f"{path}: inconsistent checkpoint ({_one_line(exc)})") from None
-    meta = {"algo": config.algo, "epoch": blob["epoch"], "source": str(path)}
+    meta = {"algo": config.algo, "epoch": blob["epoch"], "seed": config.seed, "source": str(path)}
     c = config.learner
     return QPolicy(net, env_config, c.risk_level, meta, risk=c.risk, n_acting_fractions=c.n_acting_fractions)
 

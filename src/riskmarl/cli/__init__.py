@@ -16,7 +16,18 @@ from riskmarl import __version__
 from riskmarl.errors import RiskmarlError
 
 #: Sub-command modules, in the order ``--help`` lists them. Each defines ``register(subparsers)``.
-COMMAND_MODULES = ("demo", "collect", "dataset", "train", "evaluate", "algos", "sweep", "reproduce", "summarize")
+COMMAND_MODULES = (
+    "demo",
+    "collect",
+    "dataset",
+    "train",
+    "evaluate",
+    "frontier",
+    "algos",
+    "sweep",
+    "reproduce",
+    "summarize",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,9 +13,18 @@ from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.data.dataset import printable
 from riskmarl.envs import EnvConfig, get_preset
 from riskmarl.errors import CheckpointError, ConfigError
-from riskmarl.evaluate import MAX_ROLLOUT_BYTES, METRIC_KEYS, TEST_SEED, max_test_episodes, memory_text, rollout
+from riskmarl.evaluate import (
+    MAX_ROLLOUT_BYTES,
+    METRIC_KEYS,
+    TAIL_LEVELS,
+    TEST_SEED,
+    max_test_episodes,
+    memory_text,
+    rollout,
+)
 from riskmarl.io import atomic_path
 from riskmarl.policy import POLICY_FORMAT, QPolicy, load_policy, read_format_tag
+from riskmarl.risk import RISK_FORMS
 
 #: The format tag of a training checkpoint (``riskmarl.learner.CHECKPOINT_FORMAT``, written here so
 #: that the learner is imported only for a checkpoint).
@@ -31,7 +40,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "paper's metrics: average return and CVaR_0.15 of the return (divided by 1000), violation "
             "percentage, mean AoI and mean sum power. PATH is a run folder (its policy.pt), a policy file "
             "(e.g. the behaviour policy DATASET.policy.pt saved by `riskmarl collect`) or a checkpoint "
-            "(RUN/checkpoints/best.pt). Test episode b uses the environment seed SEED + b."
+            "(RUN/checkpoints/best.pt). Test episode b uses the environment seed SEED + b. The policy acts "
+            "greedily on a risk measure of its return distribution: its own (the one it was trained for) unless "
+            "--risk names another (deployment-time risk). Also printed: the CVaR of the return at 0.05, 0.15 and "
+            "0.25 (the tail of the test returns)."
         ),
     )
     p.add_argument("path", metavar="PATH", help="run folder, policy file or checkpoint")
@@ -46,7 +58,20 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         ),
     )
     p.add_argument("--seed", type=int, default=TEST_SEED, help=f"seed of test episode 0 (default {TEST_SEED})")
-    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    p.add_argument(
+        "--risk",
+        metavar="SPEC",
+        default=None,
+        help=(
+            "act greedily on this risk measure of the return instead of the policy's own: "
+            f"{', '.join(RISK_FORMS)}. An implicit quantile head (the *-iqn presets) takes any measure; a "
+            "fixed head with risk_level 1 (e.g. ma-ccqr) weights its quantiles by the measure's bin weights; a "
+            "xi-scaled head (e.g. ma-ccqr-cvar, xi = 0.15) holds only the lowest xi of the distribution and "
+            "takes only cvar:A with A <= xi; an expected-value network (N = 1) only mean. A measure the head "
+            "cannot represent is refused (exit 2) with the reason"
+        ),
+    )
+    p.add_argument("--json", action="store_true", help="print the metrics (with risk and head) as one JSON object")
     p.add_argument(
         "--save-rollout",
         metavar="FILE.npz",
@@ -106,8 +131,33 @@ def rollout_target(text: str) -> Path:
     return target
 
 
+def policy_on_risk(policy: QPolicy, spec: str | None) -> QPolicy:
+    """``policy`` acting on the measure ``spec`` (``None``: its own); a measure its head cannot
+    represent raises :class:`ConfigError` naming ``--risk``, the measure and the reason."""
+    if spec is None:
+        return policy
+    try:
+        return policy.with_risk(spec)
+    except ConfigError as exc:
+        text = str(exc)
+        raise ConfigError("--risk: " + text.removeprefix("risk: ")) from None
+
+
+def head_text(policy: QPolicy) -> str:
+    """``fixed (8 quantiles over the lowest 0.15)`` or ``implicit (32 acting fractions)``."""
+    if policy.head == "implicit":
+        return f"implicit ({policy.n_acting_fractions} acting fractions)"
+    n = policy.net.spec.n_quantiles
+    if n == 1:
+        return "fixed (expected value, 1 output per action)"
+    tail = "of the whole distribution" if policy.risk_level >= 1.0 else f"over the lowest {policy.risk_level:g}"
+    return f"fixed ({n} quantiles {tail})"
+
+
 def run(args: argparse.Namespace) -> int:
     policy, source = resolve_policy(args.path)
+    own_risk = policy.risk
+    policy = policy_on_risk(policy, args.risk)
     overrides: dict[str, Any] = overrides_from_args(args, EnvConfig)
     env = policy.env_config.replace(**overrides) if overrides else policy.env_config
     if env.n_uavs != policy.net.spec.n_agents or env.state_dim != policy.net.spec.in_dim or (
@@ -121,6 +171,7 @@ def run(args: argparse.Namespace) -> int:
     target = rollout_target(args.save_rollout) if args.save_rollout else None
     result = rollout(policy, env, episodes=args.episodes, seed=args.seed, record_positions=target is not None)
     metrics = result.metrics()
+    tail = result.tail_metrics()
     if target is not None:
         assert result.positions is not None
         with atomic_path(target) as tmp, open(tmp, "wb") as fh:  # a file object: numpy adds no suffix
@@ -132,15 +183,27 @@ def run(args: argparse.Namespace) -> int:
                 in_risk_region=result.in_risk_region,
                 seed=np.int64(args.seed),
             )
-    info = {"policy": str(source), "episodes": args.episodes, "seed": args.seed, **policy.meta}
+    info: dict[str, Any] = {
+        "policy": str(source),
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "risk": policy.risk,
+        "head": policy.head,
+        "policy_risk": own_risk,
+    }
+    # The policy's metadata; its training seed must not hide the test seed ``seed``.
+    for key, value in policy.meta.items():
+        info["train_seed" if key == "seed" else f"meta_{key}" if key in info else key] = value
     if target is not None:
         info["rollout_file"] = str(target)
     if args.json:
-        print(json.dumps({**info, **metrics}, indent=2, default=str))
+        print(json.dumps({**info, **metrics, **tail}, indent=2, default=str))
         return 0
     shown = {k: v for k, v in policy.meta.items() if isinstance(v, str | int | float) and len(str(v)) <= 80}
     details = ", ".join(f"{printable(k)} {printable(v)}" for k, v in shown.items())
     print(f"policy: {source} ({details or 'no metadata'})")
+    own = "its own measure" if policy.risk == own_risk else f"its own: {own_risk}"
+    print(f"risk: {policy.risk} ({own}); head: {head_text(policy)}")
     print(f"{args.episodes} test episodes, seeds {args.seed} .. {args.seed + args.episodes - 1}")
     labels = {
         "return_avg": "average return / 1000",
@@ -153,6 +216,9 @@ def run(args: argparse.Namespace) -> int:
     }
     for key in METRIC_KEYS:
         print(f"  {labels[key]:<32} {metrics[key]:.6g}")
+    for level in TAIL_LEVELS:
+        label = f"CVaR_{level:g} of the return / 1000"
+        print(f"  {label:<32} {tail[f'return_cvar_{round(100 * level):02d}']:.6g}")
     if target is not None:
         print(f"rollout saved to {target}")
     return 0

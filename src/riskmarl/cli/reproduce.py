@@ -1,31 +1,51 @@
-"""``riskmarl reproduce EXPERIMENT``: the paper's Figs. 4-8 and Table III, with a report."""
+"""``riskmarl reproduce EXPERIMENT``: the paper's Figs. 4-8 and Table III (and the risk frontier), with a report."""
 
 from __future__ import annotations
 
 import argparse
 
 from riskmarl.cli.sweep import add_backend_arguments
+from riskmarl.experiments.registry import (
+    EXPERIMENTS,
+    FRONTIER_EPISODES,
+    FRONTIER_EPISODES_FACTOR,
+    FRONTIER_MEASURES,
+    FULL,
+    QUICK,
+)
 
-HELP = """\
-experiments (Sec. VI of the paper):
-  fig4    return per epoch, independent algorithms (paper-2uav, P_risk 100, 16 %)
-  fig5    sum-AoI vs sum-power over lambda, independent algorithms (P_risk = lambda/4, one dataset
-          per lambda), with the idle point
-  fig6    trajectories of MA-CIQR and MA-CIQR-CVaR on the grid with devices and risk region
-  fig7    return per epoch, independent vs centralised, 16 % and 6 % (paper-3uav, P_risk 300)
-  fig8    sum-AoI vs sum-power for 3 UAVs, both training styles (P_risk = lambda/2.5, 6 %)
-  table3  Table III: MA-DCQN, MA-QR-DCQN, MA-CCQL, MA-CCQR, MA-CCQR-CVaR and the online MA-DQN
-          (paper-3uav, P_risk = lambda/2.5 = 200, 6 %)
-  all     every one of them (cells that several experiments share run once)
+HELP = f"""\
+experiments (Sec. VI of the paper, and one beyond it):
+  fig4      return per epoch, independent algorithms (paper-2uav, P_risk 100, 16 %)
+  fig5      sum-AoI vs sum-power over lambda, independent algorithms (P_risk = lambda/4, one
+            dataset per lambda), with the idle point
+  fig6      trajectories of MA-CIQR and MA-CIQR-CVaR on the grid with devices and risk region
+  fig7      return per epoch, independent vs centralised, 16 % and 6 % (paper-3uav, P_risk 300)
+  fig8      sum-AoI vs sum-power for 3 UAVs, both training styles (P_risk = lambda/2.5, 6 %)
+  table3    Table III: MA-DCQN, MA-QR-DCQN, MA-CCQL, MA-CCQR, MA-CCQR-CVaR and the online MA-DQN
+            (paper-3uav, P_risk = lambda/2.5 = 200, 6 %)
+  frontier  beyond the paper, one model deployed at several risk levels (paper-2uav, P_risk 300,
+            16 %): MA-CCQR-IQN (implicit quantile head) and MA-CCQR (xi = 1) act on
+            {", ".join(FRONTIER_MEASURES)};
+            the paper's MA-CCQR-CVaR (xi = 0.15) is the reference on its own cvar:0.15. Figure:
+            average return and CVaR_0.15 against violations; a table; and whether two claims hold:
+            cvar:0.1 cuts violations by >= 30 % at a cost of <= 10 % of the average return, and
+            MA-CCQR-IQN on cvar:0.15 has a CVaR_0.15 return at least as good as MA-CCQR-CVaR's.
+            {FRONTIER_EPISODES} test episodes per run and measure ({FRONTIER_EPISODES_FACTOR} x the test episodes per
+            epoch with --quick), rolled out once: a later report reuses DIR/frontier/frontier.csv
+            for every run whose policy.pt is unchanged
+  all       every one of them (cells that several experiments share run once)
 
-The full profile is the paper's: 150 epochs, 100 test episodes after each, datasets sliced from 300
-episodes of online-DQN experience, 5 training seeds. --quick is a small profile with the same code
-paths (6 epochs, 20 test episodes, 2 seeds, 60 collection episodes). Outputs: DIR/<experiment>/
+The full profile is the paper's: {FULL.epochs} epochs, {FULL.eval_episodes} test episodes after each,
+datasets sliced from {FULL.collect_episodes} episodes of online-DQN experience, {FULL.seeds} training seeds.
+--quick is a small profile with the same code paths ({QUICK.epochs} epochs, {QUICK.eval_episodes} test
+episodes, {QUICK.seeds} seeds, {QUICK.collect_episodes} collection episodes). Outputs: DIR/<experiment>/
 (PNG + PDF figure, CSV + Markdown table), DIR/report.md and DIR/report.html. Run the command again
 to resume an interrupted reproduction.
 
 examples:
   riskmarl reproduce table3 --quick
+  riskmarl reproduce frontier --quick --out results/frontier
   riskmarl reproduce all --seeds 5 --out results/full --workers 2
 """
 
@@ -33,7 +53,7 @@ examples:
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "reproduce",
-        help="reproduce the paper's figures and Table III (figures, tables, report.md / report.html)",
+        help="reproduce the paper's figures and Table III, and the risk frontier (figures, tables, report.md / .html)",
         description="Reproduce an experiment of the paper's Sec. VI and write its figure, table and report.",
         epilog=HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -41,11 +61,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "experiment",
         metavar="EXPERIMENT",
-        choices=("fig4", "fig5", "fig6", "fig7", "fig8", "table3", "all"),
-        help="fig4, fig5, fig6, fig7, fig8, table3 or all",
+        choices=(*EXPERIMENTS, "all"),
+        help=f"{', '.join(EXPERIMENTS)} or all",
     )
     p.add_argument(
-        "--seeds", type=int, default=None, help="number of training seeds, 0 .. N-1 (default 5; with --quick 2)"
+        "--seeds",
+        type=int,
+        default=None,
+        help=f"number of training seeds, 0 .. N-1 (default {FULL.seeds}; with --quick {QUICK.seeds})",
     )
     p.add_argument("--out", default=None, help="output folder (default results/quick with --quick, else results/full)")
     p.add_argument("--quick", action="store_true", help="small profile (about 3 minutes for table3 on 2 cores)")

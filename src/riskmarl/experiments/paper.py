@@ -53,6 +53,13 @@ PAPER_CLAIMS: dict[str, list[str]] = {
         "MA-CCQR-CVaR has the lowest percentage of violations and the largest CVaR_0.15 return, and a slightly "
         "better average return than MA-CCQR.",
     ],
+    "frontier": [
+        "(This experiment is not in the paper.) The paper fixes the risk level in training: MA-CCQR-CVaR learns "
+        "8 quantiles of the lowest xi = 0.15 of the return distribution and acts on their mean, the CVaR_0.15 "
+        "estimate (eqs. (19), (26)); another risk level needs another model.",
+        "Table III (3 UAVs): MA-CCQR-CVaR has fewer violations (5.83 %) than the risk-neutral MA-CCQR (8.56 %) "
+        "and a larger CVaR_0.15 return, with a slightly better average return.",
+    ],
 }
 
 __all__ = ["PAPER_CLAIMS", "PAPER_NAMES", "PAPER_TABLE3"]

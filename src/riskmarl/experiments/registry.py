@@ -24,6 +24,11 @@ The algorithm groups come from the presets' config fields (:mod:`riskmarl.experi
 | fig7 | paper-3uav | 300 | 16 % and 6 % | all ten |
 | fig8 | paper-3uav | lambda / 2.5, lambda swept | 6 % | MA-CIQL/CCQL, MA-CIQR/CCQR, MA-CIQR-CVaR/CCQR-CVaR |
 | table3 | paper-3uav | lambda / 2.5 = 200 | 6 % | MA-DCQN, MA-QR-DCQN, MA-CCQL, MA-CCQR, MA-CCQR-CVaR + online MA-DQN |
+| frontier | paper-2uav | 300 | 16 % | MA-CCQR-IQN, MA-CCQR on several risk measures; MA-CCQR-CVaR as reference |
+
+``frontier`` is not an experiment of the paper: one trained model acting on several risk measures
+(deployment-time risk); its renderer (:mod:`riskmarl.experiments.render_frontier`) runs the
+frontier's rollouts once and caches them beside its figure.
 """
 
 from __future__ import annotations
@@ -48,7 +53,16 @@ TRADEOFF_POWER_WEIGHTS = (100.0, 250.0, 500.0, 1000.0, 2500.0)
 NAME_KEYS = ("scenario", "fraction", "power_weight", "risk_penalty")
 #: Parameters in an idle cell's folder name (it has no dataset and uses the scenario as it is).
 IDLE_NAME_KEYS = ("scenario",)
-EXPERIMENTS = ("fig4", "fig5", "fig6", "fig7", "fig8", "table3")
+EXPERIMENTS = ("fig4", "fig5", "fig6", "fig7", "fig8", "table3", "frontier")
+#: The algorithms of the frontier: an implicit quantile head and a fixed head with xi = 1, each acting
+#: on several measures, and the paper's fixed-xi MA-CCQR-CVaR as reference (centralised, as Table III).
+FRONTIER_ALGOS = ("ma-ccqr-iqn", "ma-ccqr", "ma-ccqr-cvar")
+#: The risk measures of the frontier, in the order its figure connects them (risk-neutral first).
+FRONTIER_MEASURES = ("mean", "cvar:0.5", "cvar:0.25", "cvar:0.15", "cvar:0.1", "cvar:0.05", "wang:-0.75")
+#: Test episodes per run and measure of the frontier in the full profile ...
+FRONTIER_EPISODES = 1000
+#: ... and in any other profile, this many times its per-epoch test episodes (at most the above).
+FRONTIER_EPISODES_FACTOR = 4
 
 
 @dataclass(frozen=True)
@@ -219,7 +233,23 @@ EXPERIMENT_DEFS: dict[str, Experiment] = {
         renderer="table3",
         online_row=True,
     ),
+    "frontier": Experiment(
+        "frontier",
+        "Risk frontier (beyond the paper)",
+        "One model, several risk measures: return and CVaR_0.15 against violations (2 UAVs, P_risk = 300, 16 %)",
+        FRONTIER_ALGOS,
+        lambda p: [Setting("paper-2uav", 0.16, 500.0, 300.0)],
+        renderer="frontier",
+    ),
 }
+
+
+def frontier_episodes(profile: Profile) -> int:
+    """Test episodes per run and measure of the frontier: :data:`FRONTIER_EPISODES` in the full
+    profile, else :data:`FRONTIER_EPISODES_FACTOR` x its ``eval_episodes`` (at most the former)."""
+    if profile.name == FULL.name:
+        return FRONTIER_EPISODES
+    return min(FRONTIER_EPISODES, FRONTIER_EPISODES_FACTOR * profile.eval_episodes)
 
 
 def resolve_profile(
@@ -252,6 +282,10 @@ def experiment_cells(names: Sequence[str], profile: Profile, seeds: int) -> list
 __all__ = [
     "EXPERIMENTS",
     "EXPERIMENT_DEFS",
+    "FRONTIER_ALGOS",
+    "FRONTIER_EPISODES",
+    "FRONTIER_EPISODES_FACTOR",
+    "FRONTIER_MEASURES",
     "FULL",
     "IDLE_NAME_KEYS",
     "NAME_KEYS",
@@ -262,6 +296,7 @@ __all__ = [
     "Setting",
     "experiment_cells",
     "experiment_names",
+    "frontier_episodes",
     "make_cell",
     "make_idle_cell",
     "resolve_profile",

@@ -1,4 +1,4 @@
-"""The paper's experiments (Sec. VI-C) as commands: Figs. 4-8 and Table III.
+"""The paper's experiments (Sec. VI-C) as commands: Figs. 4-8 and Table III, and the risk frontier.
 
 ``reproduce(EXPERIMENT, DIR)`` runs the experiment's cells as one sweep
 (:mod:`riskmarl.experiments.sweep`) and then builds ``DIR/report.md`` / ``DIR/report.html``. The
@@ -50,6 +50,7 @@ from riskmarl.experiments.registry import (
     resolve_profile,
 )
 from riskmarl.experiments.render import convergence_epoch, render_report
+from riskmarl.experiments.render_frontier import render_frontier  # registers the renderer "frontier"
 from riskmarl.experiments.sweep import run_sweep
 from riskmarl.experiments.writer import LEDGER, read_ledger, write_artifacts, write_report
 from riskmarl.validation import check_int
@@ -152,6 +153,7 @@ __all__ = [
     "build_report",
     "convergence_epoch",
     "experiment_cells",
+    "render_frontier",
     "reproduce",
     "resolve_profile",
 ]

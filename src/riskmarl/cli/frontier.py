@@ -1,0 +1,133 @@
+"""``riskmarl frontier``: trained policies on several risk measures, as a table and a figure."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from riskmarl.errors import ConfigError
+from riskmarl.evaluate import MAX_ROLLOUT_BYTES, TEST_SEED, memory_text
+from riskmarl.risk import RISK_FORMS, parse_risk_list
+
+HELP = """\
+what it does:
+  For each RUN and each measure of --risk, one batched greedy rollout of --episodes test episodes
+  (episode b on the environment seed SEED + b, the same episodes for every run and measure) with
+  the policy acting on that measure of its return distribution (as `riskmarl evaluate --risk`).
+  Runs are grouped by their algorithm (the policy file's metadata); each group's point at a measure
+  is the mean over its runs with a 95 % percentile-bootstrap interval over the runs, on both axes.
+
+which head takes which measure:
+  implicit quantile head (ma-ciqr-iqn, ma-ccqr-iqn)    any measure
+  fixed head, risk_level 1 (ma-ciqr, ma-ccqr, ...)     any measure, by its bin weights
+  fixed head, risk_level xi < 1 (ma-ccqr-cvar, 0.15)   only cvar:A with A <= xi
+  expected-value network (ma-ccql, ...)                only mean
+  A run that cannot represent a measure is skipped for it with a warning; a measure that no RUN
+  can represent is an error (exit 2).
+
+outputs (DIR may exist; every file is written atomically):
+  DIR/frontier.csv   one row per run and measure: run, seed (the training seed, empty if unknown),
+                     risk, return_avg, return_cvar (CVaR_0.15), violations_pct, mean_aoi,
+                     sum_power_w, then algo, head, role (frontier / reference), return_cvar_05,
+                     return_cvar_25, episodes, test_seed, policy_sha256; returns divided by 1000
+  DIR/frontier.png   two panels: average return and CVaR_0.15 of the return against violations,
+  DIR/frontier.pdf   a group's measures connected in the order of --risk; references as stars
+
+examples:
+  riskmarl frontier results/quick/runs/algo=ma-ccqr-iqn__* results/quick/runs/algo=ma-ccqr__* \
+      --reference results/quick/runs/algo=ma-ccqr-cvar__* --out frontier
+  riskmarl frontier runA runB --risk mean,cvar:0.1 --episodes 200 --reference runC --out DIR
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from riskmarl.frontier import DEFAULT_MEASURES
+
+    p = sub.add_parser(
+        "frontier",
+        help="the risk frontier: policies on several risk measures (return and CVaR against violations)",
+        description=(
+            "Evaluate trained policies on a list of risk measures (deployment-time risk: the same model acting "
+            "greedily on each measure) and write the frontier as DIR/frontier.csv and a two-panel figure "
+            "DIR/frontier.png / .pdf. RUN is a run folder (its policy.pt), a policy file or a checkpoint."
+        ),
+        epilog=HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("runs", metavar="RUN", nargs="+", help="run folders, policy files or checkpoints")
+    p.add_argument(
+        "--risk",
+        metavar="LIST",
+        default=DEFAULT_MEASURES,
+        help=f"comma-separated risk measures, each one of {', '.join(RISK_FORMS)} (default {DEFAULT_MEASURES})",
+    )
+    p.add_argument(
+        "--reference",
+        metavar="RUN",
+        nargs="+",
+        default=[],
+        help=(
+            "runs evaluated on their own measure only, drawn as reference points (e.g. the paper's fixed-xi "
+            "ma-ccqr-cvar runs, which act on cvar:0.15)"
+        ),
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=1000,
+        help=f"test episodes per run and measure (default 1000; at most what fits in {memory_text(MAX_ROLLOUT_BYTES)})",
+    )
+    p.add_argument("--seed", type=int, default=TEST_SEED, help=f"seed of test episode 0 (default {TEST_SEED})")
+    p.add_argument("--out", metavar="DIR", default="frontier", help="output folder (default ./frontier)")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help=(
+            "torch threads of the rollouts (default 1, as the per-epoch evaluation of training: the same numbers "
+            "on any machine; 0 = torch's default: faster only on an idle machine with several cores, far slower "
+            "on a busy one)"
+        ),
+    )
+    p.add_argument("--title", default="", help="title of the figure (default none)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (it shows only on a terminal)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from riskmarl.cli.evaluate import resolve_policy
+    from riskmarl.experiments.report import markdown_table
+    from riskmarl.frontier import (
+        TABLE_COLUMNS,
+        FrontierRun,
+        Role,
+        file_sha256,
+        run_frontier,
+        summarise,
+        summary_table,
+        write_frontier,
+    )
+
+    measures = parse_risk_list(args.risk)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: {out} is a file; allowed: a folder (new or existing)")
+    runs = []
+    roles: tuple[tuple[Role, list[str]], ...] = (("frontier", args.runs), ("reference", args.reference))
+    for role, given in roles:
+        for text in given:
+            policy, source = resolve_policy(text)
+            runs.append(FrontierRun(text, policy, role, file_sha256(source)))
+    start = time.perf_counter()
+    rows = run_frontier(runs, measures, args.episodes, args.seed, not args.no_progress, threads=args.threads)
+    wall = time.perf_counter() - start
+    written = write_frontier(out, rows, measures, args.title)
+    print(markdown_table(TABLE_COLUMNS, summary_table(summarise(rows), measures)))
+    print(
+        f"{len(rows)} rollouts of {args.episodes} test episodes (seeds {args.seed} .. "
+        f"{args.seed + args.episodes - 1}) in {wall:.1f} s; returns / 1000, mean ± half-width of the 95 % "
+        "bootstrap interval over the runs"
+    )
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
