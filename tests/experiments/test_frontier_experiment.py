@@ -1,5 +1,6 @@
-"""`riskmarl reproduce frontier`: the experiment's cells, its renderer (rollouts once, then the
-cached frontier.csv), and the two claims computed from the rows."""
+"""`riskmarl reproduce frontier`: the experiment's cells (each rolls its frontier out after
+training), its renderer (no rollout: it joins the cells' frontier.csv), and the two claims
+computed from the rows."""
 
 from __future__ import annotations
 
@@ -26,7 +27,6 @@ from riskmarl.experiments.render import RENDERERS
 from riskmarl.experiments.render_frontier import is_reference, risk_control_claim, train_once_claim
 from riskmarl.experiments.reproduce import build_report
 from riskmarl.frontier import COLUMNS
-from riskmarl.policy import load_policy
 
 torch.set_num_threads(1)
 
@@ -53,12 +53,13 @@ def test_the_experiment_is_data() -> None:
     cells = exp.cells(profile, 2)
     algos = ("ma-ccqr-iqn", "ma-ccqr", "ma-ccqr-cvar")
     assert [(c.algo, c.seed) for c in cells] == [(a, s) for a in algos for s in (0, 1)]
+    assert all(c.extras == ("frontier",) for c in cells)
     for c in cells:  # the published 2-UAV setting: 16 % dataset, P_risk = 300
         assert c.scenario == "paper-2uav" and c.data["fraction"] == 0.16
         assert c.env == {"power_weight": 500.0, "risk_penalty": 300.0}
     assert [a for a in exp.algos if is_reference(a)] == ["ma-ccqr-cvar"]  # read off the presets: fixed xi < 1
     assert FRONTIER_MEASURES[0] == "mean" and {"cvar:0.1", "cvar:0.15", "wang:-0.75"} <= set(FRONTIER_MEASURES)
-    assert frontier_episodes(FULL) == 1000 and frontier_episodes(profile) == 16
+    assert frontier_episodes(FULL) == 1000 and frontier_episodes(profile) == 40 and frontier_episodes(500) == 1000
 
 
 def rows(*spec: tuple[str, str, str, float, float, float]) -> list[dict[str, Any]]:
@@ -123,7 +124,7 @@ def test_reproduce_frontier_quick(reproduced: Path) -> None:
     assert tuple(header) == COLUMNS
     # 2 seeds x 2 models x 7 measures, and the 2 fixed-xi references on their own cvar:0.15
     assert len(table) == 2 * 2 * len(FRONTIER_MEASURES) + 2
-    assert {r["episodes"] for r in table} == {"16"} and {r["seed"] for r in table} == {"0", "1"}
+    assert {r["episodes"] for r in table} == {"40"} and {r["seed"] for r in table} == {"0", "1"}
     assert [r["risk"] for r in table if r["role"] == "reference"] == ["cvar:0.15", "cvar:0.15"]
     assert {r["algo"] for r in table if r["role"] == "frontier"} == {"ma-ccqr-iqn", "ma-ccqr"}
     assert all(r["run"].startswith("runs/algo=") for r in table)
@@ -140,7 +141,7 @@ def test_reproduce_frontier_quick(reproduced: Path) -> None:
         assert (out / rel).is_file(), rel
 
 
-def test_the_frontier_is_rolled_out_once(
+def test_the_report_runs_no_rollout_and_a_cell_without_rows_computes_only_them(
     reproduced: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     out = tmp_path / "copy"
@@ -151,23 +152,24 @@ def test_the_frontier_is_rolled_out_once(
     calls: list[str] = []
 
     def counting(act, env, episodes, seed, record_positions=False):  # type: ignore[no-untyped-def]
-        calls.append(act.risk)
+        calls.append(getattr(act, "risk", "?"))
         return rollout(act, env, episodes=episodes, seed=seed, record_positions=record_positions)
 
     monkeypatch.setattr(riskmarl.evaluate, "rollout", counting)
-    build_report(out)  # every policy.pt unchanged: no rollout, the same files
+    build_report(out)  # the renderer only reads the cells' rows
     assert calls == []
     assert (out / "frontier" / "frontier.csv").read_text() == before and (out / "report.md").read_text() == md
 
-    # a run's policy changes: only its rows are rolled out again
+    # a finished cell that lost its frontier.csv (or one from before the extra): the report says so,
+    # and the next reproduction rolls out only that cell's 7 measures, without training again
     (run,) = [p for p in (out / "runs").iterdir() if p.name.startswith("algo=ma-ccqr__") and p.name.endswith("=1")]
-    policy = load_policy(run / "policy.pt")
-    with torch.no_grad():
-        policy.net.head.bias.add_(torch.randn_like(policy.net.head.bias))
-    policy.save(run / "policy.pt")
+    rows_before = (run / "frontier.csv").read_text()
+    metrics_before = (run / "metrics.csv").read_text()
+    (run / "frontier.csv").unlink()
     build_report(out)
-    assert calls == list(FRONTIER_MEASURES)
-    _, after = read(out / "frontier" / "frontier.csv")
-    _, old = read(reproduced / "frontier" / "frontier.csv")
-    changed = [a for a, b in zip(after, old, strict=True) if a != b]
-    assert {r["run"] for r in changed} == {f"runs/{run.name}"}
+    assert "Cells without frontier rows" in (out / "report.md").read_text()
+    checkpoint = (run / "checkpoints" / "last.pt").stat().st_mtime_ns
+    assert main(["reproduce", "frontier", "--out", str(out), *TINY]) == 0  # (the cells run in worker processes)
+    assert (run / "checkpoints" / "last.pt").stat().st_mtime_ns == checkpoint
+    assert (run / "frontier.csv").read_text() == rows_before and (run / "metrics.csv").read_text() == metrics_before
+    assert (out / "frontier" / "frontier.csv").read_text() == before

@@ -31,9 +31,9 @@ experiments (Sec. VI of the paper, and one beyond it):
             average return and CVaR_0.15 against violations; a table; and whether two claims hold:
             cvar:0.1 cuts violations by >= 30 % at a cost of <= 10 % of the average return, and
             MA-CCQR-IQN on cvar:0.15 has a CVaR_0.15 return at least as good as MA-CCQR-CVaR's.
-            {FRONTIER_EPISODES} test episodes per run and measure ({FRONTIER_EPISODES_FACTOR} x the test episodes per
-            epoch with --quick), rolled out once: a later report reuses DIR/frontier/frontier.csv
-            for every run whose policy.pt is unchanged
+            {FRONTIER_EPISODES_FACTOR} x the per-epoch test episodes (at most {FRONTIER_EPISODES}, as in the full
+            profile) per run and measure, rolled out by each cell after training into its run
+            folder's frontier.csv (joined in DIR/frontier/frontier.csv)
   all       every one of them (cells that several experiments share run once)
 
 The full profile is the paper's: {FULL.epochs} epochs, {FULL.eval_episodes} test episodes after each,

@@ -9,6 +9,8 @@ A cell's run folder is ``DIR/runs/<cell name>/``: the learner's run folder (``co
 - ``trajectory.npz``: for a cell with the extra ``trajectory``, the first test episode (seed
   :data:`riskmarl.evaluate.TEST_SEED`) of its final policy: ``positions [T + 1, I, 2]`` and
   ``in_risk_region [T, I]`` (what Fig. 6 draws);
+- ``frontier.csv``: for a cell with the extra ``frontier``, its final policy acting on each risk
+  measure of the frontier experiment (:func:`record_frontier`), one row per measure;
 - ``tail.npz`` / ``tail.json``: for a train or behaviour cell, the *tail evaluation* of its final
   policy (a train cell's ``policy.pt``, a behaviour cell's behaviour policy beside its dataset) on
   the cell's test episodes (:func:`evaluation_settings`: the episodes and seed of the per-epoch
@@ -63,13 +65,14 @@ POLICY_FILE = "policy.pt"
 TRAJECTORY_FILE = "trajectory.npz"
 TAIL_FILE = "tail.json"
 TAIL_ARRAYS_FILE = "tail.npz"
+FRONTIER_FILE = "frontier.csv"
 LAST_CHECKPOINT = Path("checkpoints") / "last.pt"
 #: The output name of the tail evaluation: computed for every train and behaviour cell that has a
 #: policy, like an extra that no experiment needs to ask for (:func:`cell_outputs`).
 TAIL = "tail"
 #: The file each extra (:data:`riskmarl.experiments.spec.EXTRAS`) and the tail evaluation write
 #: into the run folder (the one whose presence marks the output as computed).
-EXTRA_FILES: dict[str, str] = {"trajectory": TRAJECTORY_FILE, TAIL: TAIL_FILE}
+EXTRA_FILES: dict[str, str] = {"trajectory": TRAJECTORY_FILE, "frontier": FRONTIER_FILE, TAIL: TAIL_FILE}
 
 
 class Trainer(Protocol):
@@ -346,8 +349,36 @@ def write_tail(
     atomic_write_json(run_dir / TAIL_FILE, {**info, "policy": policy})
 
 
+def record_frontier(cell: CellSpec, run_dir: Path) -> None:
+    """The extra ``frontier``: the run's final policy acting greedily on each measure of
+    :data:`riskmarl.experiments.registry.FRONTIER_MEASURES` its head can represent (a xi-scaled
+    head, a *reference* run, acts on its own measure only), each on
+    :func:`~riskmarl.experiments.registry.frontier_episodes` test episodes from
+    :data:`riskmarl.evaluate.TEST_SEED`; the rows (:data:`riskmarl.frontier.COLUMNS`, the run
+    labelled ``runs/<cell name>``) go to ``frontier.csv``."""
+    from riskmarl.evaluate import TEST_SEED
+    from riskmarl.experiments.registry import FRONTIER_MEASURES, frontier_episodes
+    from riskmarl.frontier import FrontierRun, file_sha256, run_frontier, write_frontier_csv
+    from riskmarl.policy import load_policy
+
+    path = run_dir / POLICY_FILE
+    policy = load_policy(path)
+    reference = policy.head == "fixed" and policy.risk_level < 1.0
+    run = FrontierRun(
+        f"runs/{run_dir.name}", policy, "reference" if reference else "frontier", file_sha256(path)
+    )
+    episodes = frontier_episodes(evaluation_settings(cell)[0])
+    measures = () if reference else FRONTIER_MEASURES
+    rows = run_frontier([run], measures, episodes, TEST_SEED, warn=None)
+    write_frontier_csv(run_dir / FRONTIER_FILE, rows)
+
+
 #: How each extra (and the tail evaluation) is computed from a finished run folder.
-EXTRA_FUNCTIONS: dict[str, Callable[[CellSpec, Path], None]] = {"trajectory": record_trajectory, TAIL: record_tail}
+EXTRA_FUNCTIONS: dict[str, Callable[[CellSpec, Path], None]] = {
+    "trajectory": record_trajectory,
+    "frontier": record_frontier,
+    TAIL: record_tail,
+}
 
 
 def cell_outputs(cell: CellSpec, run_dir: Path) -> tuple[str, ...]:

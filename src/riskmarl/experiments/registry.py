@@ -61,8 +61,9 @@ FRONTIER_ALGOS = ("ma-ccqr-iqn", "ma-ccqr", "ma-ccqr-cvar")
 FRONTIER_MEASURES = ("mean", "cvar:0.5", "cvar:0.25", "cvar:0.15", "cvar:0.1", "cvar:0.05", "wang:-0.75")
 #: Test episodes per run and measure of the frontier in the full profile ...
 FRONTIER_EPISODES = 1000
-#: ... and in any other profile, this many times its per-epoch test episodes (at most the above).
-FRONTIER_EPISODES_FACTOR = 4
+#: ... that is, this many times the per-epoch test episodes of the cell (100 in the full profile),
+#: at most the above.
+FRONTIER_EPISODES_FACTOR = 10
 
 
 @dataclass(frozen=True)
@@ -128,15 +129,21 @@ class Experiment:
     """Also evaluate the idle policy on each scenario (the idle point of the trade-off figures)."""
     trajectories: bool = False
     """The seed-0 cells also record the first test episode of their final policy (Fig. 6)."""
+    frontier: bool = False
+    """Every cell also rolls its final policy out on each risk measure of the frontier."""
 
     def cells(self, profile: Profile, seeds: int) -> list[CellSpec]:
         """The cells whose metrics the experiment shows: every algorithm x setting x seed (and the
         online row)."""
-        extras = ("trajectory",) if self.trajectories else ()
+        first = ("trajectory",) if self.trajectories else ()
+        every = ("frontier",) if self.frontier else ()
         cells: list[CellSpec] = []
         for setting in self.settings(profile):
             for algo in self.algos:
-                cells += [make_cell(algo, seed, setting, profile, extras if seed == 0 else ()) for seed in range(seeds)]
+                cells += [
+                    make_cell(algo, seed, setting, profile, (*(first if seed == 0 else ()), *every))
+                    for seed in range(seeds)
+                ]
             if self.online_row:
                 cells.append(make_cell(BEHAVIOUR_ALGO, 0, setting, profile))
         return cells
@@ -240,16 +247,17 @@ EXPERIMENT_DEFS: dict[str, Experiment] = {
         FRONTIER_ALGOS,
         lambda p: [Setting("paper-2uav", 0.16, 500.0, 300.0)],
         renderer="frontier",
+        frontier=True,
     ),
 }
 
 
-def frontier_episodes(profile: Profile) -> int:
-    """Test episodes per run and measure of the frontier: :data:`FRONTIER_EPISODES` in the full
-    profile, else :data:`FRONTIER_EPISODES_FACTOR` x its ``eval_episodes`` (at most the former)."""
-    if profile.name == FULL.name:
-        return FRONTIER_EPISODES
-    return min(FRONTIER_EPISODES, FRONTIER_EPISODES_FACTOR * profile.eval_episodes)
+def frontier_episodes(profile: Profile | int) -> int:
+    """Test episodes per run and measure of the frontier, for a profile or a cell's per-epoch test
+    episodes: :data:`FRONTIER_EPISODES_FACTOR` x ``eval_episodes``, at most :data:`FRONTIER_EPISODES`
+    (1000 in the full profile)."""
+    eval_episodes = profile if isinstance(profile, int) else profile.eval_episodes
+    return min(FRONTIER_EPISODES, FRONTIER_EPISODES_FACTOR * eval_episodes)
 
 
 def resolve_profile(

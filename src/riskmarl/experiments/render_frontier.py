@@ -3,17 +3,13 @@
 The experiment (:data:`riskmarl.experiments.registry.EXPERIMENT_DEFS` ``["frontier"]``) trains, on
 the published 2-UAV setting (16 % dataset, P_risk = 300), MA-CCQR-IQN (implicit quantile head),
 MA-CCQR (a fixed head of 8 quantiles over the whole distribution, xi = 1) and the paper's
-MA-CCQR-CVaR (8 quantiles over the lowest xi = 0.15, acting on CVaR_0.15, eq. (19)). This renderer
-runs the risk frontier (:mod:`riskmarl.frontier`) of the first two over :data:`MEASURES`, with
-the fixed-xi runs as reference points on their own measure, on
-:func:`~riskmarl.experiments.registry.frontier_episodes` test episodes (1000; with --quick 4 x the
-profile's per-epoch test episodes). Which run is a reference is read off the presets: a fixed
-head with ``risk_level < 1``.
-
-Unlike the other renderers it runs rollouts, but once: its per-run rows are the artifact
-``frontier/frontier.csv``, and a later rendering reuses every row whose run's ``policy.pt`` is
-unchanged (same SHA-256; same measure, test episodes and seed), so building the report again
-runs no rollout. It writes nothing itself (:mod:`riskmarl.experiments.writer` does).
+MA-CCQR-CVaR (8 quantiles over the lowest xi = 0.15, acting on CVaR_0.15, eq. (19)). Every cell of
+the experiment carries the extra ``frontier`` (:func:`riskmarl.experiments.cell.record_frontier`):
+after training it rolls its final policy out on each measure of :data:`MEASURES` (a fixed head with
+``risk_level < 1``, a *reference*, on its own measure only), on
+:func:`~riskmarl.experiments.registry.frontier_episodes` test episodes (1000 in the full profile),
+into its run folder's ``frontier.csv``. This renderer, like the others, runs no rollout: it joins
+those rows (the artifact ``frontier/frontier.csv``), summarises them and draws the frontier.
 
 It reports, computed from those rows, whether two claims hold:
 
@@ -34,11 +30,10 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from riskmarl.algos import ALGORITHMS
-from riskmarl.errors import ConfigError
 from riskmarl.evaluate import TEST_SEED
 from riskmarl.experiments import report as rp
 from riskmarl.experiments.aggregate import Estimate
-from riskmarl.experiments.cell import POLICY_FILE, run_dir_of
+from riskmarl.experiments.cell import FRONTIER_FILE, run_dir_of
 from riskmarl.experiments.groups import paper_name
 from riskmarl.experiments.registry import FRONTIER_MEASURES as MEASURES
 from riskmarl.experiments.registry import frontier_episodes
@@ -55,19 +50,14 @@ from riskmarl.experiments.render import (
 from riskmarl.frontier import (
     CSV_FILE,
     TABLE_COLUMNS,
-    FrontierRun,
-    Role,
     difference_of_means,
-    file_sha256,
     frontier_figure,
     paired_relative_change,
     read_frontier_csv,
-    run_frontier,
     summarise,
     summary_table,
     values,
 )
-from riskmarl.policy import load_policy
 from riskmarl.risk import parse_risk
 
 #: Claim (a): the measure of risk control and the one it is compared with.
@@ -89,18 +79,17 @@ def is_implicit(algo: str) -> bool:
     return algo in ALGORITHMS and ALGORITHMS[algo].config.quantile_head == "implicit"
 
 
-def frontier_runs(ctx: Context) -> list[FrontierRun]:
-    """The finished runs of the experiment, labelled by their folder relative to the output
-    folder (``runs/<cell>``), each with its ``policy.pt``'s hash (the cache key)."""
-    runs = []
+def frontier_rows(ctx: Context) -> tuple[list[dict[str, Any]], list[str]]:
+    """The rows of every finished cell's ``frontier.csv`` (cell order), and the cells without one."""
+    rows: list[dict[str, Any]] = []
+    missing: list[str] = []
     for cell, row in zip(ctx.cells, ctx.rows, strict=True):
-        path = run_dir_of(ctx.out, cell) / POLICY_FILE
-        if row["status"] != "done" or not path.is_file():
-            continue
-        role: Role = "reference" if is_reference(cell.algo) else "frontier"
-        label = path.parent.relative_to(ctx.out).as_posix()
-        runs.append(FrontierRun(label, load_policy(path), role, file_sha256(path)))
-    return runs
+        path = run_dir_of(ctx.out, cell) / FRONTIER_FILE
+        if row["status"] == "done" and path.is_file():
+            rows += read_frontier_csv(path)
+        else:
+            missing.append(f"{cell.name}: {row['status'] if row['status'] != 'done' else 'no ' + FRONTIER_FILE}")
+    return rows, missing
 
 
 def _pct(x: float) -> str:
@@ -181,15 +170,10 @@ def render_frontier(ctx: Context) -> Rendered:
     measures = [parse_risk(m) for m in MEASURES]
     episodes = frontier_episodes(ctx.profile)
     folder = ctx.folder
-    cached = read_frontier_csv(ctx.out / folder / CSV_FILE)
-    runs = frontier_runs(ctx)
-    warnings: list[str] = []
+    rows, missing = frontier_rows(ctx)
     blocks: list[rp.Block] = []
-    try:
-        rows = run_frontier(runs, measures, episodes, TEST_SEED, progress=True, warn=warnings.append, cached=cached)
-    except ConfigError as exc:  # no finished run (yet), or one the measures do not fit
-        rows = []
-        blocks.append(rp.Para(f"No frontier: {exc}"))
+    if not rows:
+        blocks.append(rp.Para("No frontier: no cell of the experiment has finished its frontier rollouts yet."))
     artifacts: list[Artifact] = []
     summary = summarise(rows)
     table_rows = summary_table(summary, measures)
@@ -238,8 +222,11 @@ def render_frontier(ctx: Context) -> Rendered:
         ),
         rp.Bullets(items),
     ]
-    if warnings:
-        blocks += [rp.Para("Skipped (a head that cannot represent the measure):"), rp.Bullets(warnings)]
+    if missing:
+        blocks += [
+            rp.Para("Cells without frontier rows (run the same command again to finish them):"),
+            rp.Bullets(missing[:20] + ([f"... and {len(missing) - 20} more"] if len(missing) > 20 else [])),
+        ]
     tail_blocks, tail_artifacts = tail_section(ctx)
     return Rendered(blocks + tail_blocks, artifacts + tail_artifacts, text)
 
@@ -253,7 +240,7 @@ __all__ = [
     "NEUTRAL",
     "RETURN_COST",
     "VIOLATION_DROP",
-    "frontier_runs",
+    "frontier_rows",
     "is_implicit",
     "is_reference",
     "render_frontier",

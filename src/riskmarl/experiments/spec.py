@@ -43,8 +43,9 @@ BEHAVIOUR_ALGO = "online-dqn"
 #: The ``algo`` of an idle cell.
 IDLE_ALGO = "idle"
 #: What a training cell can compute from its finished run besides its metrics
-#: (``trajectory``: ``trajectory.npz``, the first test episode of its final policy, for Fig. 6).
-EXTRAS: tuple[str, ...] = ("trajectory",)
+#: (``trajectory``: ``trajectory.npz``, the first test episode of its final policy, for Fig. 6;
+#: ``frontier``: ``frontier.csv``, its final policy acting on each risk measure of the frontier).
+EXTRAS: tuple[str, ...] = ("trajectory", "frontier")
 
 
 @dataclass(frozen=True)
