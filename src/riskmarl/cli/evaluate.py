@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +73,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         ),
     )
     p.add_argument("--json", action="store_true", help="print the metrics (with risk and head) as one JSON object")
+    p.add_argument(
+        "--dataset",
+        metavar="FILE",
+        help=(
+            "also count the test episodes that return less than this dataset's worst complete episode "
+            "(default: the dataset a run folder was trained on, if its file is still there unchanged)"
+        ),
+    )
     p.add_argument(
         "--save-rollout",
         metavar="FILE.npz",
@@ -169,9 +178,10 @@ def run(args: argparse.Namespace) -> int:
             f"{policy.net.spec.n_actions}"
         )
     target = rollout_target(args.save_rollout) if args.save_rollout else None
+    dataset, worst = dataset_worst(args.dataset, source)
     result = rollout(policy, env, episodes=args.episodes, seed=args.seed, record_positions=target is not None)
     metrics = result.metrics()
-    tail = result.tail_metrics()
+    tail = result.tail_metrics(worst)
     if target is not None:
         assert result.positions is not None
         with atomic_path(target) as tmp, open(tmp, "wb") as fh:  # a file object: numpy adds no suffix
@@ -196,6 +206,8 @@ def run(args: argparse.Namespace) -> int:
         info["train_seed" if key == "seed" else f"meta_{key}" if key in info else key] = value
     if target is not None:
         info["rollout_file"] = str(target)
+    if dataset is not None:
+        info["dataset"], info["dataset_worst"] = str(dataset), worst
     if args.json:
         print(json.dumps({**info, **metrics, **tail}, indent=2, default=str))
         return 0
@@ -217,8 +229,44 @@ def run(args: argparse.Namespace) -> int:
     for key in METRIC_KEYS:
         print(f"  {labels[key]:<32} {metrics[key]:.6g}")
     for level in TAIL_LEVELS:
+        if level == 0.15:
+            continue  # the CVaR_0.15 line above
         label = f"CVaR_{level:g} of the return / 1000"
         print(f"  {label:<32} {tail[f'return_cvar_{round(100 * level):02d}']:.6g}")
+    if "worse_than_data" in tail:
+        print(
+            f"  {'worse than the dataset':<32} {tail['worse_than_data']:.0f} of {args.episodes} test episodes "
+            f"returned less than the dataset's worst episode ({worst:.6g})"
+        )
     if target is not None:
         print(f"rollout saved to {target}")
     return 0
+
+
+def dataset_worst(given: str | None, source: Path) -> tuple[Path | None, float | None]:
+    """The dataset whose worst complete episode the test episodes are compared with, and that
+    episode's return / 1000: ``--dataset`` if given, else the dataset a run folder was trained on
+    when its file is still where the run recorded it, with the same checksum (else none)."""
+    from riskmarl.data import dataset_card, load_dataset
+
+    path: Path | None = Path(given) if given else None
+    if path is None:
+        run_dir = source.parent.parent if source.parent.name == "checkpoints" else source.parent
+        try:
+            info = json.loads((run_dir / "config.json").read_text())
+            recorded = Path(info["train"]["dataset"])
+            sha = info["dataset_sha256"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return None, None
+        if not recorded.is_absolute():
+            recorded = Path.cwd() / recorded
+        if not recorded.is_file():
+            return None, None
+        data = load_dataset(recorded)
+        if data.metadata.get("sha256") != sha:
+            return None, None
+        path = recorded
+    else:
+        data = load_dataset(path)
+    worst = float(dataset_card(data)["behaviour_return"]["min"])
+    return (path, None) if math.isnan(worst) else (path, worst)
