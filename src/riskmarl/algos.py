@@ -10,6 +10,10 @@ soft target tau 1e-3, gradient norm clip 1, alpha 1 for the conservative ones; i
 quantile variants N = 8, lr 1e-5, soft target tau 1e-2, Huber threshold 1; centralised quantile
 variants N = 8 with lr 1e-4, tau 1e-3 and clip 1 (what the published centralised runs used); the
 CVaR variants xi = 0.15. ``docs/algorithms.md`` gives each algorithm's equation.
+
+Three fields reproduce defects of the authors' published code as explicit ablation switches,
+never on in a preset: ``quantile_loss``, ``central_reward`` and ``optimizer_reset_per_batch``
+(``docs/algorithms.md``, "Published-code ablation switches").
 """
 
 from __future__ import annotations
@@ -23,6 +27,11 @@ from riskmarl.errors import ConfigError
 from riskmarl.nets import MIXINGS, QUANTILE_HEADS, Mixing, QuantileHead
 from riskmarl.risk import RISK_FORMS, check_measure_fits, check_risk_level, parse_risk
 from riskmarl.validation import check_int, check_number, replace_config
+
+#: The values of the published-code ablation switches (riskmarl.losses has the same Literals; the
+#: learner passes the fields on, so mypy checks that the two agree).
+_QUANTILE_LOSSES = ("paper", "published-code")
+_CENTRAL_REWARDS = ("once", "per-agent", "halved")
 
 
 @dataclass(frozen=True)
@@ -94,6 +103,27 @@ class LearnerConfig:
     hidden: tuple[int, ...] = (256, 256)
     """Hidden layer widths of each agent's MLP (ReLU), as published: two layers of 256."""
 
+    quantile_loss: Literal["paper", "published-code"] = "paper"
+    """paper (every preset): the quantile Huber loss of eqs. (12), (17), (25), pair (j, j') weighted
+    by the predicted quantile's tau_j. published-code: an ABLATION that reproduces a defect of the
+    authors' code, not a recommendation: the weight is indexed by the target's tau_j' (so all N
+    predicted quantiles receive the same loss and collapse to one value), and both terms are N
+    times the paper's, summed as the code sums them: (1/N) sum_j sum_j' for the quantile term, the
+    sum over quantiles for the penalty. Only with the fixed head and n_quantiles > 1
+    (docs/algorithms.md, "Published-code ablation switches")."""
+
+    central_reward: Literal["once", "per-agent", "halved"] = "once"
+    """How the team reward r enters the centralised (mixing vdn) TD target. once (every preset):
+    r + gamma sum_i theta_hat^i (eqs. (21), (26)). per-agent, I r, and halved, r / 2: ABLATIONS
+    that reproduce defects of the published centralised quantile and CQL code, not
+    recommendations; only with mixing vdn."""
+
+    optimizer_reset_per_batch: bool = False
+    """true or false. true: an ABLATION that reproduces a defect of the published centralised code,
+    not a recommendation: Adam's state is discarded before every gradient step (a fresh optimiser
+    per mini-batch), so that each step is a first Adam step, lr * g / (|g| + eps) per weight.
+    false (every preset): one Adam optimiser for the whole run."""
+
     def __post_init__(self) -> None:
         if isinstance(self.hidden, list):
             object.__setattr__(self, "hidden", tuple(self.hidden))
@@ -144,6 +174,32 @@ class LearnerConfig:
             )
         if self.quantile_head == "fixed":
             check_measure_fits(measure, self.n_quantiles, float(self.risk_level))
+        self._validate_published_switches()
+
+    def _validate_published_switches(self) -> None:
+        """The published-code ablations: known values, and only where they mean something."""
+        if self.quantile_loss not in _QUANTILE_LOSSES:
+            raise ConfigError(
+                f"quantile_loss: {self.quantile_loss!r} is not allowed; allowed: {', '.join(_QUANTILE_LOSSES)}"
+            )
+        if self.quantile_loss == "published-code" and (self.quantile_head != "fixed" or self.n_quantiles == 1):
+            raise ConfigError(
+                f"quantile_loss: 'published-code' needs the fixed head with n_quantiles > 1, found quantile_head "
+                f"{self.quantile_head} and n_quantiles {self.n_quantiles}; allowed here: paper"
+            )
+        if self.central_reward not in _CENTRAL_REWARDS:
+            raise ConfigError(
+                f"central_reward: {self.central_reward!r} is not allowed; allowed: {', '.join(_CENTRAL_REWARDS)}"
+            )
+        if self.central_reward != "once" and self.mixing != "vdn":
+            raise ConfigError(
+                f"central_reward: {self.central_reward!r} needs mixing vdn, found mixing {self.mixing}; "
+                "allowed with independent mixing: once"
+            )
+        if not isinstance(self.optimizer_reset_per_batch, bool):
+            raise ConfigError(
+                f"optimizer_reset_per_batch: {self.optimizer_reset_per_batch!r} is not a boolean; allowed: true, false"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -177,7 +233,8 @@ _QR = {"n_quantiles": 8, "lr": 1e-5, "target_tau": 1e-2, "grad_clip": 0.0, "hube
 #: The centralised quantile variants as the published experiments ran them: their training code
 #: used learning rate 1e-4, target tau 1e-3 and clipping 1 for every centralised variant (the
 #: paper's text gives 1e-5 for all distributional schemes). Its re-creation of the optimiser for
-#: every mini-batch is a defect and is not copied. docs/algorithms.md says more.
+#: every mini-batch is a defect and is not copied (it is the ablation switch
+#: ``optimizer_reset_per_batch``, off in every preset). docs/algorithms.md says more.
 _QR_CENTRAL = {**_QR, "lr": 1e-4, "target_tau": 1e-3, "grad_clip": 1.0}
 _CVAR = 0.15
 

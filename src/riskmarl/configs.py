@@ -141,7 +141,7 @@ def add_config_arguments(
             type=conv,
             choices=choices,
             default=argparse.SUPPRESS,
-            metavar="JSON" if conv is _parse_json else None,
+            metavar="JSON" if conv is _parse_json else "{true,false}" if conv is parse_bool else None,
             help=help_text,
         )
 

@@ -309,6 +309,8 @@ class OfflineLearner:
             cql_alpha=cfg.cql_alpha,
             huber_kappa=cfg.huber_kappa,
             next_actions=next_actions,
+            quantile_loss=cfg.quantile_loss,
+            central_reward=cfg.central_reward,
         )
 
     def _implicit_loss(self, batch: Transitions) -> LossTerms:
@@ -338,15 +340,25 @@ class OfflineLearner:
             huber_kappa=cfg.huber_kappa,
             next_actions=next_actions,
             distributional=True,
+            central_reward=cfg.central_reward,
         )
 
     def update(self, batch: Transitions) -> LossTerms:
-        """One gradient step for every agent, then the soft target update."""
+        """One gradient step for every agent, then the soft target update.
+
+        ``optimizer_reset_per_batch`` (an ablation reproducing the published centralised code's
+        fresh Adam per mini-batch): Adam's state is discarded before the step, so that the step is
+        a first Adam step, ``lr * g / (|g| + eps)`` per weight (``g`` after clipping). The
+        checkpointed state is that of the last step; it is discarded before the next one, so a
+        resumed run continues exactly.
+        """
         terms = self.loss(batch)
         self.optimizer.zero_grad(set_to_none=True)
         terms.total.backward()
         if self.config.grad_clip > 0:
             clip_grad_norm_per_agent_(self.params, self.config.grad_clip)
+        if self.config.optimizer_reset_per_batch:
+            self.optimizer.state.clear()  # as a freshly built Adam: step 0, zero moments
         self.optimizer.step()
         with torch.no_grad():
             torch._foreach_lerp_(self.target_params, self.params, self.config.target_tau)  # type: ignore[arg-type]

@@ -15,16 +15,36 @@ averaged over the batch, and ``CQL`` the conservative penalty of eq. (14) comput
 quantile, averaged over the quantiles, summed over the agents and averaged over the batch
 (eqs. (15), (17), (23), (25)). Independent learning sums the I per-agent losses into one scalar:
 agent i's parameters appear only in agent i's term, so the gradients stay per agent.
+
+**Published-code ablations** (never defaults; each reproduces a defect of the authors' published
+code, for measuring what the defect costs, not as a recommendation; ``docs/algorithms.md``,
+"Published-code ablation switches"): ``quantile_loss="published-code"`` weights pair (j, j') by
+the target's ``tau_j'`` and sums as the code does (both terms N times the paper's), and
+``central_reward`` adds ``I r`` or ``r / 2`` instead of ``r`` to the summed (VDN) target.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 
 from riskmarl.nets import MIXINGS, Mixing
 from riskmarl.risk import greedy_actions
+
+#: How the quantile Huber loss and the penalty are computed. ``paper``: eqs. (12), (17), (25), the
+#: pair (j, j') weighted by the predicted ``tau_j``, averages over pairs and quantiles.
+#: ``published-code``: the authors' code, a defect kept as an ablation: the weight indexed by the
+#: target's ``tau_j'`` and both terms summed over one index (N times the paper's).
+QuantileLoss = Literal["paper", "published-code"]
+QUANTILE_LOSSES: tuple[QuantileLoss, ...] = ("paper", "published-code")
+
+#: How often the team reward enters the centralised (VDN) TD target. ``once``: ``r`` (eqs. (21),
+#: (26)); ``per-agent``: ``I r`` (the published centralised quantile code); ``halved``: ``r / 2``
+#: (the published centralised CQL code). The last two are defects kept as ablations.
+CentralReward = Literal["once", "per-agent", "halved"]
+CENTRAL_REWARDS: tuple[CentralReward, ...] = ("once", "per-agent", "halved")
 
 
 def huber(u: torch.Tensor, kappa: float = 1.0) -> torch.Tensor:
@@ -34,7 +54,11 @@ def huber(u: torch.Tensor, kappa: float = 1.0) -> torch.Tensor:
 
 
 def quantile_huber_loss(
-    pred: torch.Tensor, target: torch.Tensor, taus: torch.Tensor, kappa: float = 1.0
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    taus: torch.Tensor,
+    kappa: float = 1.0,
+    variant: QuantileLoss = "paper",
 ) -> torch.Tensor:
     """Quantile Huber loss averaged over all pairs: ``[..., N], [..., N'] -> [...]`` (eqs. (11), (12), (17)).
 
@@ -51,14 +75,31 @@ def quantile_huber_loss(
     ``taus`` is ``[N]`` (fixed fractions) or broadcasts against ``pred`` (``[B, 1, N]``: fractions
     sampled per transition, the implicit quantile loss of IQN, Dabney et al. 2018, eq. (3)); the
     loss is the same function of the fractions either way, and ``N'`` may differ from ``N``.
+
+    ``variant="published-code"`` (an ablation reproducing a defect, fixed fractions ``taus [N]`` and
+    ``N' = N`` only): ``(1/N) sum_j sum_j' |tau_j' - 1{Delta_jj' < 0}| L_kappa(Delta_jj') / kappa``,
+    the weight indexed by the TARGET's fraction and the pairs summed over one index, i.e. N times
+    the paper's average. Each ``pred_j`` then minimises the same function of itself, so all N
+    predicted quantiles receive the same loss and collapse to one value.
     """
     n, n_target = pred.shape[-1], target.shape[-1]
     assert taus.shape[-1] == n, f"taus: expected [..., {n}], found {tuple(taus.shape)}"
     assert pred.shape[:-1] == target.shape[:-1], f"pred {tuple(pred.shape)} vs target {tuple(target.shape)}"
     u = target.detach().unsqueeze(-2) - pred.unsqueeze(-1)  # [..., N, N'] u_jj' = target_j' - pred_j
-    weight = (taus.unsqueeze(-1) - (u.detach() < 0).to(pred.dtype)).abs()  # [..., N, N'] |tau_j - 1{u<0}|
-    per_pair = weight * huber(u, kappa) / kappa  # [..., N, N']
-    return per_pair.sum(dim=(-2, -1)) / (n * n_target)  # [...]
+    if variant == "paper":
+        weight = (taus.unsqueeze(-1) - (u.detach() < 0).to(pred.dtype)).abs()  # [..., N, N'] |tau_j - 1{u<0}|
+        per_pair = weight * huber(u, kappa) / kappa  # [..., N, N']
+        return per_pair.sum(dim=(-2, -1)) / (n * n_target)  # [...]
+    if variant == "published-code":
+        if taus.dim() != 1 or n_target != n:
+            raise ValueError(
+                f"quantile_loss: 'published-code' needs fixed fractions taus [N] and N' = N; "
+                f"found taus {tuple(taus.shape)}, N = {n}, N' = {n_target}"
+            )
+        weight = (taus - (u.detach() < 0).to(pred.dtype)).abs()  # [..., N, N'] |tau_j' - 1{u<0}|
+        per_pair = weight * huber(u, kappa) / kappa  # [..., N, N']
+        return per_pair.sum(dim=(-2, -1)) / n  # [...]: N times the paper's 1 / N^2 average
+    raise ValueError(f"quantile_loss: {variant!r}; allowed: {', '.join(QUANTILE_LOSSES)}")
 
 
 def squared_td_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -104,30 +145,51 @@ def mix(values: torch.Tensor, mixing: Mixing) -> torch.Tensor:
 
 
 def td_target(
-    rewards: torch.Tensor, next_values: torch.Tensor, dones: torch.Tensor, gamma: float
+    rewards: torch.Tensor, next_values: torch.Tensor, dones: torch.Tensor, gamma: float, reward_scale: float = 1.0
 ) -> torch.Tensor:
-    """``r + gamma (1 - done) theta_hat``: ``[B], [B, K, N], [B] -> [B, K, N]`` (eqs. (18), (21), (26)).
+    """``c r + gamma (1 - done) theta_hat``: ``[B], [B, K, N], [B] -> [B, K, N]`` (eqs. (18), (21), (26)).
 
-    The team reward is added ONCE to each mixed value: once per agent in independent learning
-    (each agent's own TD error, eq. (18)), and once to the summed value with VDN
-    (``r + gamma sum_i theta_hat^i``, eqs. (21), (26); the published code added ``I r`` or ``r / 2``).
+    The team reward is added ONCE (``c = reward_scale = 1``) to each mixed value: once per agent in
+    independent learning (each agent's own TD error, eq. (18)), and once to the summed value with
+    VDN (``r + gamma sum_i theta_hat^i``, eqs. (21), (26)). ``reward_scale`` other than 1 only
+    serves the published-code ablations (``c = I`` or ``c = 1/2``, :data:`CENTRAL_REWARDS`).
     A terminal transition does not bootstrap.
     """
     b = rewards.shape[0]
     assert next_values.shape[0] == b and rewards.shape == (b,) and dones.shape == (b,)
     not_done = (1.0 - dones.to(next_values.dtype)).view(b, 1, 1)
-    return rewards.view(b, 1, 1).to(next_values.dtype) + gamma * not_done * next_values
+    reward = rewards.view(b, 1, 1).to(next_values.dtype)
+    if reward_scale != 1.0:
+        reward = reward_scale * reward
+    return reward + gamma * not_done * next_values
 
 
-def conservative_penalty(values: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+def central_reward_scale(central_reward: CentralReward, mixing: Mixing, n_agents: int) -> float:
+    """The factor ``c`` of the team reward in the TD target: ``once`` 1 (eqs. (18), (21), (26));
+    with ``mixing="vdn"`` only, ``per-agent`` ``I`` and ``halved`` ``1/2`` (published-code ablations)."""
+    if central_reward == "once":
+        return 1.0
+    if central_reward not in CENTRAL_REWARDS:
+        raise ValueError(f"central_reward: {central_reward!r}; allowed: {', '.join(CENTRAL_REWARDS)}")
+    if mixing != "vdn":
+        raise ValueError(f"central_reward: {central_reward!r} needs mixing 'vdn', found {mixing!r}; allowed: once")
+    return float(n_agents) if central_reward == "per-agent" else 0.5
+
+
+def conservative_penalty(
+    values: torch.Tensor, actions: torch.Tensor, over_quantiles: Literal["mean", "sum"] = "mean"
+) -> torch.Tensor:
     """CQL penalty per agent: ``[B, I, A, N], [B, I] -> [B, I]`` (eqs. (14), (15), (17), (23), (25)).
 
     ``(1/N) sum_j [log sum_a exp theta^i_j(s, a) - theta^i_j(s, a^i)]`` with ``a^i`` the dataset's
     action of agent i: the log-sum-exp over the agent's own actions, per quantile, minus the value
     of the data action, averaged over the quantiles (with ``N = 1``: eq. (14) on ``Q^i``).
+    ``over_quantiles="sum"``: summed over the quantiles instead (N times eq. (17)), as the
+    published code does (the ``published-code`` quantile loss ablation).
     """
     lse = torch.logsumexp(values, dim=2)  # [B, I, N]
-    return (lse - action_values(values, actions)).mean(dim=-1)  # [B, I]
+    gap = lse - action_values(values, actions)  # [B, I, N]
+    return gap.sum(dim=-1) if over_quantiles == "sum" else gap.mean(dim=-1)  # [B, I]
 
 
 @dataclass(frozen=True)
@@ -159,6 +221,8 @@ def offline_loss(
     report_penalty: bool = True,
     next_actions: torch.Tensor | None = None,
     distributional: bool | None = None,
+    quantile_loss: QuantileLoss = "paper",
+    central_reward: CentralReward = "once",
 ) -> LossTerms:
     """The loss of all ten algorithms (eqs. (13)-(15), (17)-(18), (21), (23), (25)-(26)).
 
@@ -176,6 +240,13 @@ def offline_loss(
     per sampled fraction and averaged over them.
     ``next_actions None``: the argmax of the mean of the target's quantiles (the paper's rule).
 
+    Published-code ablations (defects of the authors' code, never defaults):
+    ``quantile_loss="published-code"`` (fixed fractions, N > 1): the TD term is
+    ``(1/N) sum_j sum_j' |tau_j' - 1{Delta_jj' < 0}| L_kappa(Delta_jj') / kappa`` and the penalty is
+    summed over the quantiles, so both are N times the paper's (:func:`quantile_huber_loss`,
+    :func:`conservative_penalty`). ``central_reward`` (vdn only): the target is ``c r + gamma sum_i
+    theta_hat^i`` with ``c = I`` (``per-agent``) or ``1/2`` (``halved``) instead of 1 (``once``).
+
     * ``N = 1``, independent, alpha = 0: MA-DIQN, ``sum_i 1/2 E (r + gamma max Q_hat^i - Q^i)^2``.
     * ``N = 1``, independent, alpha > 0: MA-CIQL, eq. (15) summed over agents.
     * ``N = 1``, vdn: MA-DCQN / MA-CCQL, eqs. (21), (23).
@@ -190,21 +261,29 @@ def offline_loss(
     assert taus.dim() == 2 or target_next_values.shape[-1] == n, "fixed fractions: the target has the same N"
     distributional = n > 1 if distributional is None else distributional
     assert distributional or target_next_values.shape[-1] == n == 1, "an expected-value loss needs N = N' = 1"
+    if quantile_loss not in QUANTILE_LOSSES:
+        raise ValueError(f"quantile_loss: {quantile_loss!r}; allowed: {', '.join(QUANTILE_LOSSES)}")
+    if quantile_loss == "published-code" and (not distributional or n == 1):
+        raise ValueError(f"quantile_loss: 'published-code' needs quantiles (N > 1), found N = {n}; allowed: paper")
+    reward_scale = central_reward_scale(central_reward, mixing, i)
     with torch.no_grad():
         next_mixed = mix(greedy_next_values(target_next_values, next_actions), mixing)  # [B, K, N']
-        target = td_target(rewards, next_mixed, dones, gamma)  # [B, K, N']
+        target = td_target(rewards, next_mixed, dones, gamma, reward_scale)  # [B, K, N']
     pred = mix(action_values(values, actions), mixing)  # [B, K, N]
     pred_taus = taus if taus.dim() == 1 else taus.unsqueeze(1)  # [N] or [B, 1, N]
     # [B, K]: eq. (13) / (21) for an expected-value Q, eq. (12) averaged over pairs for quantiles
     td_per = (
-        quantile_huber_loss(pred, target, pred_taus, huber_kappa) if distributional else squared_td_loss(pred, target)
+        quantile_huber_loss(pred, target, pred_taus, huber_kappa, quantile_loss)
+        if distributional
+        else squared_td_loss(pred, target)
     )
     td = td_per.sum(dim=1).mean()
+    over_quantiles: Literal["mean", "sum"] = "sum" if quantile_loss == "published-code" else "mean"
     if cql_alpha > 0:
-        cql = conservative_penalty(values, actions).sum(dim=1).mean()
+        cql = conservative_penalty(values, actions, over_quantiles).sum(dim=1).mean()
     elif report_penalty:  # still reported; no gradient needed
         with torch.no_grad():
-            cql = conservative_penalty(values, actions).sum(dim=1).mean()
+            cql = conservative_penalty(values, actions, over_quantiles).sum(dim=1).mean()
     else:  # alpha = 0 and nobody reads it (the online behaviour DQN): skip the log-sum-exp
         cql = torch.zeros((), dtype=values.dtype)
     total = 0.5 * td + cql_alpha * cql if cql_alpha > 0 else 0.5 * td
@@ -212,10 +291,15 @@ def offline_loss(
 
 
 __all__ = [
+    "CENTRAL_REWARDS",
     "MIXINGS",
+    "QUANTILE_LOSSES",
+    "CentralReward",
     "LossTerms",
     "Mixing",
+    "QuantileLoss",
     "action_values",
+    "central_reward_scale",
     "conservative_penalty",
     "greedy_next_values",
     "huber",

@@ -50,6 +50,9 @@ def run(args: argparse.Namespace) -> int:
         "fraction_sampling": "sampling",
         "n_acting_fractions": "K",
         "embedding_dim": "E",
+        "quantile_loss": "q-loss",
+        "central_reward": "r-central",
+        "optimizer_reset_per_batch": "opt-reset",
         "cql_alpha": "alpha",
         "mixing": "mixing",
         "lr": "lr",
@@ -82,5 +85,6 @@ def run(args: argparse.Namespace) -> int:
     print("N: quantiles (1 = expected-value Q; implicit head: sampled fractions), xi: risk level, head: fixed or")
     print("implicit (IQN), risk: the measure of the next action, N' / K / E / sampling: the implicit head's target")
     print("fractions, acting fractions, cosines and how fractions are drawn, alpha: conservative weight, tau: soft")
-    print("target update, clip: per-agent gradient norm (0 = off). See docs/algorithms.md and docs/risk.md.")
+    print("target update, clip: per-agent gradient norm (0 = off); q-loss, r-central, opt-reset: the published-code")
+    print("ablation switches (off in every preset). See docs/algorithms.md and docs/risk.md.")
     return 0
