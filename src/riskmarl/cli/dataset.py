@@ -1,4 +1,5 @@
-"""``riskmarl dataset info|check``: a dataset's card, and its validation."""
+"""``riskmarl dataset info|check|import``: a dataset's card, its validation, and the import of the
+published code's CSV datasets."""
 
 from __future__ import annotations
 
@@ -9,16 +10,21 @@ from pathlib import Path
 from typing import Any
 
 from riskmarl.configs import add_config_arguments, overrides_from_args
-from riskmarl.data import dataset_card, format_card, load_dataset
+from riskmarl.data import dataset_card, format_card, import_published_csv, load_dataset, save_dataset
 from riskmarl.data.dataset import TEXT_LIMIT, printable
+from riskmarl.data.published import IMPORT_FORMATS, PUBLISHED_CODE, REWARD_RTOL
 from riskmarl.envs import PRESETS, EnvConfig, resolve
+from riskmarl.errors import ConfigError
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "dataset",
-        help="show a dataset's card (info) or validate a dataset file (check)",
-        description="Inspect offline dataset files written by `riskmarl collect` (see docs/datasets.md).",
+        help="show a dataset's card (info), validate a dataset file (check), import a published-code CSV (import)",
+        description=(
+            "Inspect offline dataset files written by `riskmarl collect` or `riskmarl dataset import`, and import "
+            "the published code's CSV datasets (see docs/datasets.md)."
+        ),
     )
     actions = p.add_subparsers(dest="dataset_command", metavar="ACTION", required=True)
 
@@ -55,6 +61,40 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add_config_arguments(check, EnvConfig, "expected environment overrides (fields of EnvConfig)")
     check.set_defaults(func=run_check)
 
+    imp = actions.add_parser(
+        "import",
+        help="turn a published-code CSV dataset into a checked riskmarl dataset",
+        description=(
+            f"Read an offline dataset in the CSV format of the {PUBLISHED_CODE} and write it as a riskmarl "
+            "dataset. Every row is checked against the model of --scenario (with the environment overrides, "
+            "e.g. --risk-penalty 300): the next state must follow from the state and the joint action, the reward "
+            "must be -mean AoI - lambda sum P - k P_risk for an integer k between 0 and the number of UAVs in the "
+            f"risk region (within {REWARD_RTOL:g} * max(1, |reward|)), and the episodes must agree with done. The "
+            "first row that disagrees is named in one line (exit status 2). The infos (test_reward, mean_aoi, "
+            "powers, penalty, risk flags) are computed from the model; the inferred risk events, the source file "
+            "and its SHA-256 go into the metadata. An existing --out is refused unless --overwrite is given."
+        ),
+    )
+    imp.add_argument("file", type=Path, help="the CSV file to import")
+    imp.add_argument(
+        "--format",
+        dest="import_format",
+        required=True,
+        choices=IMPORT_FORMATS,
+        help="the file's format: published-csv (the published code's pandas CSV: index, state, actions, reward, "
+        "next state, done)",
+    )
+    imp.add_argument(
+        "--scenario",
+        required=True,
+        help=f"the scenario the file was produced in; known: {', '.join(PRESETS)} (the published 2-UAV "
+        "datasets: paper-2uav with their --risk-penalty)",
+    )
+    imp.add_argument("--out", required=True, type=Path, help="dataset file to write (HDF5, e.g. data/pub.h5)")
+    imp.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    add_config_arguments(imp, EnvConfig, "environment overrides (fields of EnvConfig)")
+    imp.set_defaults(func=run_import)
+
 
 def run_info(args: argparse.Namespace) -> int:
     card = dataset_card(load_dataset(args.file))
@@ -72,6 +112,35 @@ def run_check(args: argparse.Namespace) -> int:
     against = f", matches scenario {args.scenario or 'paper-2uav'}" if expected is not None else ""
     print(f"OK: {printable(args.file, 4096)}: {ds.n_transitions} transitions, sha256 {ds.metadata['sha256']}{against}")
     return 0
+
+
+def run_import(args: argparse.Namespace) -> int:
+    out: Path = args.out
+    if out.is_dir():
+        raise ConfigError(f"--out: {out} is a folder; allowed: a file path such as {out / 'dataset.h5'}")
+    if out.exists() and not args.overwrite:
+        raise ConfigError(f"--out: {out} exists; allowed: a new path, or pass --overwrite")
+    if out.exists() and args.file.exists() and out.resolve() == args.file.resolve():
+        raise ConfigError(f"--out: {out} is the file being imported; allowed: another path")
+    overrides = overrides_from_args(args, EnvConfig)
+    ds = import_published_csv(args.file, args.scenario, fmt=args.import_format, **overrides)
+    path = save_dataset(ds, out)
+    src = ds.metadata["source"]
+    inferred = src["inferred"]
+    print(format_card(dataset_card(load_dataset(path)), title=f"wrote {path}"))
+    print(
+        f"imported {src['rows']} rows (CSV rows {src['index'][0]} .. {src['index'][1]}) of "
+        f"{printable(args.file, 4096)}: "
+        f"every next state and reward agree with scenario {printable(args.scenario)}"
+        + (f" ({' '.join(_flag(k, v) for k, v in src['overrides'].items())})" if src["overrides"] else "")
+        + f"; inferred {inferred['risk_events']} risk events in {inferred['rows_with_risk_events']} rows"
+    )
+    return 0
+
+
+def _flag(name: str, value: Any) -> str:
+    shown = f"{value:g}" if isinstance(value, float) else json.dumps(value)
+    return printable(f"--{name.replace('_', '-')} {shown}")
 
 
 #: Lists of the JSON card longer than this are cut (with a note), like strings at TEXT_LIMIT.

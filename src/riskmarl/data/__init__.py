@@ -13,12 +13,16 @@ Public API (``docs/datasets.md`` is the user guide):
 - :func:`printable` ``(value, limit=200)``: a value from a file's metadata, escaped and cut for a terminal.
 - :func:`behaviour_policy_path` ``(dataset_path)``: where ``online-dqn`` saves its final networks.
 - :func:`dataset_card` / :func:`format_card`: the dataset's statistics.
+- :func:`import_published_csv` ``(source, scenario="paper-2uav", *, fmt="published-csv", **overrides)``:
+  a published-code CSV dataset, every row checked against the scenario's model, as an
+  :class:`OfflineDataset` (raises :class:`~riskmarl.errors.DatasetError` naming the first bad row).
 """
 
 from riskmarl.data.card import dataset_card, format_card
 from riskmarl.data.collect import BEHAVIOURS, behaviour_policy_path, collect_dataset, slice_rows
 from riskmarl.data.dataset import OfflineDataset, arrays_sha256, load_dataset, printable, save_dataset
 from riskmarl.data.online_dqn import OnlineDQNConfig
+from riskmarl.data.published import import_published_csv
 
 __all__ = [
     "BEHAVIOURS",
@@ -29,6 +33,7 @@ __all__ = [
     "collect_dataset",
     "dataset_card",
     "format_card",
+    "import_published_csv",
     "load_dataset",
     "printable",
     "save_dataset",

@@ -78,6 +78,7 @@ def dataset_card(ds: OfflineDataset) -> dict[str, Any]:
         "behaviour": behaviour,
         "behaviour_config": (meta.get("behaviour") or {}).get("config"),
         "slice": meta.get("slice"),
+        "source": meta.get("source"),
         "seed": meta.get("seed"),
         "package_version": meta.get("package_version"),
         "behaviour_return": {"units": "episode sum of test_reward / 1000 (the paper's)", **_stats(test_returns)},
@@ -116,8 +117,10 @@ def format_card(card: dict[str, Any], title: str = "dataset") -> str:
         f"  behaviour       {printable(beh.get('name'))}"
         + (f" (policy file {printable(beh['policy_file'])})" if beh.get("policy_file") else "")
         + (f", epsilon {_num(beh['epsilon'], 'g')}" if "epsilon" in beh else ""),
-        f"  seed            {printable(card.get('seed'))}   package {printable(card.get('package_version'))}",
+        f"  seed            {'unknown' if card.get('seed') is None else printable(card.get('seed'))}   "
+        f"package {printable(card.get('package_version'))}",
     ]
+    lines += _source_lines(card.get("source"))
     if {"first_row", "n_rows", "total_transitions", "fraction", "start", "episodes"} <= set(sl):
         first, n_rows = sl["first_row"], sl["n_rows"]
         integers = all(isinstance(v, int) and not isinstance(v, bool) for v in (first, n_rows))
@@ -142,6 +145,40 @@ def format_card(card: dict[str, Any], title: str = "dataset") -> str:
         f"  sha256          {printable(card.get('sha256'))}",
     ]
     return "\n".join(lines)
+
+
+def _source_lines(source: Any) -> list[str]:
+    """Provenance of an imported dataset (``metadata["source"]``, see :mod:`riskmarl.data.published`)."""
+    if not isinstance(source, dict):
+        return []
+    sha = source.get("sha256")
+    lines = [
+        f"  source          {printable(source.get('format'))} file {printable(source.get('file'))}, "
+        f"{_num(source.get('rows'), 'd')} rows, sha256 {printable(sha)}",
+        f"                  from the {printable(source.get('code'))}",
+    ]
+    index = source.get("index")
+    rows = (
+        f"CSV rows {_num(index[0], 'd')} .. {_num(index[1], 'd')}"
+        if isinstance(index, list) and len(index) == 2
+        else "?"
+    )
+    overrides = source.get("overrides")
+    flags = (
+        " " + " ".join(f"{printable(k)}={printable(v)}" for k, v in list(overrides.items())[:20])
+        if isinstance(overrides, dict) and overrides
+        else ""
+    )
+    lines.append(
+        f"                  {rows}, every row checked against scenario {printable(source.get('scenario'))}{flags}"
+    )
+    inferred = source.get("inferred")
+    if isinstance(inferred, dict):
+        lines.append(
+            f"                  inferred {_num(inferred.get('risk_events'), 'd')} risk events in "
+            f"{_num(inferred.get('rows_with_risk_events'), 'd')} rows (only their count per row is known)"
+        )
+    return lines
 
 
 __all__ = ["CARD_CVAR_LEVEL", "cvar", "dataset_card", "format_card"]
