@@ -36,9 +36,15 @@ DATASET_FILE = "dataset.h5"
 
 
 def default_collect(env_config: EnvConfig, out: Path, **kwargs: Any) -> Path:
-    """``riskmarl.data.collect_dataset`` (imported here so that the cache itself needs no torch)."""
+    """``riskmarl.data.collect_dataset`` (imported here so that the cache itself needs no torch);
+    ``epsilon_decay_steps`` becomes the online DQN's ``OnlineDQNConfig``."""
     from riskmarl.data import collect_dataset
 
+    decay = kwargs.pop("epsilon_decay_steps", None)
+    if decay is not None:
+        from riskmarl.data.online_dqn import OnlineDQNConfig
+
+        kwargs["config"] = OnlineDQNConfig(epsilon_decay_steps=int(decay))
     return Path(collect_dataset(env_config, out, **kwargs))
 
 
@@ -111,6 +117,7 @@ def ensure_dataset(
                     episodes=data.episodes,
                     seed=data.data_seed,
                     progress=progress,
+                    **({} if data.epsilon_decay_steps is None else {"epsilon_decay_steps": data.epsilon_decay_steps}),
                 )
             )
             if written.resolve().parent != tmp.resolve():

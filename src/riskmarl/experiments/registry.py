@@ -37,6 +37,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
+from riskmarl.envs import resolve
 from riskmarl.errors import ConfigError
 from riskmarl.experiments.groups import (
     CENTRALISED,
@@ -81,6 +82,29 @@ class Profile:
     """Episodes of online-DQN experience collected per dataset (published: 300)."""
     power_weights: tuple[float, ...]
     """The lambda values of Figs. 5 and 8."""
+    epsilon_decay_steps: int | None = None
+    """Steps over which the behaviour DQN's exploration decays (None: its default, 10,000 steps,
+    a third of the published 30,000-step run). A shorter collection keeps that proportion with a
+    shorter decay, so that its dataset slice (from the midpoint) holds as little exploration."""
+    min_dataset_rows: int = 0
+    """Each dataset holds at least this many transitions: a setting's fraction is raised to
+    ``min_dataset_rows / (collect_episodes x episode length)`` (at most 0.5, the slice starts at the
+    midpoint). 0: the settings' fractions as they are."""
+
+    def adapt(self, setting: Setting) -> Setting:
+        """``setting`` with its dataset fraction raised to :attr:`min_dataset_rows` (see there)."""
+        if self.min_dataset_rows <= 0:
+            return setting
+        total = self.collect_episodes * resolve(setting.scenario).episode_length
+        fraction = min(0.5, max(setting.fraction, round(self.min_dataset_rows / total, 4)))
+        return replace(setting, fraction=fraction)
+
+    def data_params(self) -> dict[str, Any]:
+        """The collection parameters every dataset cell of the profile shares (``CellSpec.data``)."""
+        out: dict[str, Any] = {"episodes": self.collect_episodes}
+        if self.epsilon_decay_steps is not None:
+            out["epsilon_decay_steps"] = self.epsilon_decay_steps
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -97,8 +121,19 @@ class Profile:
 FULL = Profile(
     "full", epochs=150, eval_episodes=100, seeds=5, collect_episodes=300, power_weights=TRADEOFF_POWER_WEIGHTS
 )
+#: A small profile that still learns: a third of the published collection with the exploration
+#: decaying over the same third of it (3,333 of 10,000 steps), datasets of at least 3,000
+#: transitions (30 % of it; the full protocol's 6 % of 30,000 steps is 1,800), 60 epochs (about
+#: 1,400 gradient steps on 3,000 rows: the full protocol runs 2,100 on 1,800), 2 seeds.
 QUICK = Profile(
-    "quick", epochs=40, eval_episodes=50, seeds=3, collect_episodes=100, power_weights=(250.0, 500.0, 1000.0)
+    "quick",
+    epochs=60,
+    eval_episodes=50,
+    seeds=2,
+    collect_episodes=100,
+    power_weights=(250.0, 500.0, 1000.0),
+    epsilon_decay_steps=3333,
+    min_dataset_rows=3000,
 )
 
 
@@ -121,7 +156,8 @@ class Experiment:
     paper: str
     title: str
     algos: tuple[str, ...]
-    settings: Callable[[Profile], list[Setting]]
+    base_settings: Callable[[Profile], list[Setting]]
+    """The experiment's settings as the paper gives them (before :meth:`Profile.adapt`)."""
     renderer: str
     online_row: bool = False
     """Also evaluate the dataset's behaviour policy (Table III's online MA-DQN row)."""
@@ -131,6 +167,10 @@ class Experiment:
     """The seed-0 cells also record the first test episode of their final policy (Fig. 6)."""
     frontier: bool = False
     """Every cell also rolls its final policy out on each risk measure of the frontier."""
+
+    def settings(self, profile: Profile) -> list[Setting]:
+        """The settings the cells run in ``profile`` (:meth:`Profile.adapt` of the paper's)."""
+        return [profile.adapt(s) for s in self.base_settings(profile)]
 
     def cells(self, profile: Profile, seeds: int) -> list[CellSpec]:
         """The cells whose metrics the experiment shows: every algorithm x setting x seed (and the
@@ -166,7 +206,7 @@ def make_cell(algo: str, seed: int, s: Setting, profile: Profile, extras: Sequen
         seed=seed,
         scenario=s.scenario,
         env={"power_weight": float(s.power_weight), "risk_penalty": float(s.risk_penalty)},
-        data={"fraction": float(s.fraction), "episodes": profile.collect_episodes},
+        data={"fraction": float(s.fraction), **profile.data_params()},
         learner={"epochs": profile.epochs, "eval_episodes": profile.eval_episodes},
         name_keys=NAME_KEYS,
         kind="behaviour" if algo == BEHAVIOUR_ALGO else "train",

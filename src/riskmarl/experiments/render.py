@@ -34,6 +34,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from riskmarl import __version__
+from riskmarl.algos import ALGORITHMS
 from riskmarl.envs import resolve
 from riskmarl.experiments import report as rp
 from riskmarl.experiments.aggregate import Curve, Estimate, aggregate, curve, estimate_of
@@ -295,8 +296,20 @@ def report_blocks(report: Report, ledger: dict[str, Any]) -> list[rp.Block]:
         if profile.name != "full":
             blocks.append(
                 rp.Para(
-                    "**This is not the paper's protocol** (fewer epochs, seeds, test episodes and a shorter "
-                    "collection): its numbers check that the pipeline runs, not the paper's claims."
+                    f"**This is not the paper's protocol** ({profile.epochs} epochs, {profile.seeds} seeds, "
+                    f"{profile.eval_episodes} test episodes, a collection of {profile.collect_episodes} episodes"
+                    + (
+                        f" with the exploration decaying over {profile.epsilon_decay_steps} steps"
+                        if profile.epsilon_decay_steps is not None
+                        else ""
+                    )
+                    + (
+                        f", datasets of at least {profile.min_dataset_rows} transitions"
+                        if profile.min_dataset_rows
+                        else ""
+                    )
+                    + "): where a section lists which of the paper's claims its numbers support, they are "
+                    "this small run's, with its wide intervals."
                 )
             )
         blocks += section.rendered.blocks
@@ -715,9 +728,77 @@ def render_table3(ctx: Context) -> Rendered:
             + " > ".join(_label(a) for a in paper_order)
             + "."
         ),
+        rp.Para("Which of the paper's claims about Table III our numbers support (computed from the table above):"),
+        rp.Bullets(table3_claims({(a, m): _est(_find(summary, a, s), m) for a in ctx.exp.algos for m in metrics})),
     ]
     tail_blocks, tail_artifacts = tail_section(ctx)
     return Rendered(blocks + tail_blocks, artifacts + tail_artifacts, text)
+
+
+def _claim(
+    text: str, better: Sequence[tuple[str, Estimate]], worse: Sequence[tuple[str, Estimate]], higher: bool
+) -> str:
+    """``text`` with its verdict: supported when every ``better`` mean beats every ``worse`` mean
+    (higher, or lower with ``higher=False``), and whether the 95 % intervals separate too."""
+    if not better or not worse or any(e.n == 0 for _, e in (*better, *worse)):
+        return f"{text}: **cannot be assessed** (an algorithm has no finished run)"
+    sign = 1.0 if higher else -1.0
+    worst_better = min(better, key=lambda x: sign * x[1].mean)
+    best_worse = max(worse, key=lambda x: sign * x[1].mean)
+    means = (
+        f"{_label(worst_better[0])} {worst_better[1].mean:.4g} against "
+        f"{_label(best_worse[0])} {best_worse[1].mean:.4g}"
+    )
+    if sign * worst_better[1].mean <= sign * best_worse[1].mean:
+        return f"{text}: **not supported** ({means})"
+    a, b = worst_better[1], best_worse[1]
+    apart = (a.low > b.high) if higher else (a.high < b.low)
+    seeds = min(a.n, b.n)
+    if seeds < 3:
+        strength = f"by the means ({seeds} seed{'s' if seeds != 1 else ''}: too few for an interval to mean much)"
+    else:
+        strength = "beyond the 95 % intervals" if apart else "by the means; the 95 % intervals overlap"
+    return f"{text}: **supported**, {strength} ({means})"
+
+
+def table3_claims(est: dict[tuple[str, str], Estimate]) -> list[str]:
+    """The paper's claims about Table III, each with the verdict our estimates give (``est`` maps
+    ``(algo, metric)`` to the estimate over seeds): conservative above non-conservative, the
+    centralised quantile learners above MA-CCQL, and MA-CCQR-CVaR's lowest violations, largest
+    CVaR_0.15 and better average return than MA-CCQR."""
+    algos = list(dict.fromkeys(a for a, _ in est))
+
+    def pick(pred: Any, metric: str) -> list[tuple[str, Estimate]]:
+        return [(a, est[(a, metric)]) for a in algos if a in ALGORITHMS and pred(ALGORITHMS[a])]
+
+    conservative = lambda c: c.config.cql_alpha > 0  # noqa: E731
+    quantile_cons = lambda c: c.config.cql_alpha > 0 and c.config.n_quantiles > 1  # noqa: E731
+    cql = lambda c: c.config.cql_alpha > 0 and c.config.n_quantiles == 1  # noqa: E731
+    cvar = lambda c: c.config.cql_alpha > 0 and c.config.risk_level < 1  # noqa: E731
+    plain_quantile = lambda c: quantile_cons(c) and c.config.risk_level >= 1  # noqa: E731
+    offline_but_cvar = lambda c: not cvar(c)  # noqa: E731
+    return [
+        _claim(
+            "The conservative learners have a higher average return than the non-conservative ones",
+            pick(conservative, "return_avg"), pick(lambda c: not conservative(c), "return_avg"), True,
+        ),
+        _claim(
+            "The centralised conservative quantile learners have a higher average return than MA-CCQL",
+            pick(quantile_cons, "return_avg"), pick(cql, "return_avg"), True,
+        ),
+        _claim(
+            "MA-CCQR-CVaR has the fewest violations of the offline learners",
+            pick(cvar, "violations_pct"), pick(offline_but_cvar, "violations_pct"), False,
+        ),
+        _claim(
+            "MA-CCQR-CVaR has the largest CVaR_0.15 return of the offline learners",
+            pick(cvar, "return_cvar"), pick(offline_but_cvar, "return_cvar"), True,
+        ),
+        _claim(
+            "MA-CCQR-CVaR has a better average return than MA-CCQR",
+            pick(cvar, "return_avg"), pick(plain_quantile, "return_avg"), True,
+        ),
+    ]
 
 
 # ---------------------------------------------------------------------------- tail diagnostics

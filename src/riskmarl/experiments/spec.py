@@ -67,6 +67,10 @@ class DataParams:
     data_seed: int = 0
     """Seed of the collection. Separate from the training seed, so seeds vary training on one dataset."""
 
+    epsilon_decay_steps: int | None = None
+    """Steps over which the online DQN's exploration decays (``OnlineDQNConfig.epsilon_decay_steps``);
+    None: the DQN's default (10,000). Only for the online-dqn behaviour."""
+
     def __post_init__(self) -> None:
         if not isinstance(self.behaviour, str) or not self.behaviour:
             raise ConfigError(f"behaviour: {self.behaviour!r} is not a name; allowed: a behaviour policy name")
@@ -74,9 +78,20 @@ class DataParams:
         check_number("start", self.start, 0.0, 1.0, high_open=True)
         check_int("episodes", self.episodes, 1)
         check_seed("data_seed", self.data_seed, self.episodes)
+        if self.epsilon_decay_steps is not None:
+            check_int("epsilon_decay_steps", self.epsilon_decay_steps, 1)
+            if self.behaviour != "online-dqn":
+                raise ConfigError(
+                    f"epsilon_decay_steps: given for the behaviour {self.behaviour!r}; allowed: only with online-dqn"
+                )
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The parameters; ``epsilon_decay_steps`` only when set (so that the cache keys of datasets
+        collected with the default stay what they were)."""
+        out = dataclasses.asdict(self)
+        if out["epsilon_decay_steps"] is None:
+            del out["epsilon_decay_steps"]
+        return out
 
 
 DATA_KEYS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(DataParams))
