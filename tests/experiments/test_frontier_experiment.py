@@ -57,7 +57,7 @@ def test_the_experiment_is_data() -> None:
     for c in exp.cells(FULL, 5):  # the published 2-UAV setting: 16 % dataset, P_risk = 300
         assert c.scenario == "paper-2uav" and c.data == {"fraction": 0.16, "episodes": 300}
         assert c.env == {"power_weight": 500.0, "risk_penalty": 300.0}
-    # a small profile raises the fraction to its minimum dataset size (3,000 of 10 x 100 rows: capped at 0.5)
+    # a small profile scales the fraction (16 % x 5, capped at 0.5)
     assert {c.data["fraction"] for c in cells} == {0.5}
     assert [a for a in exp.algos if is_reference(a)] == ["ma-ccqr-cvar"]  # read off the presets: fixed xi < 1
     assert FRONTIER_MEASURES[0] == "mean" and {"cvar:0.1", "cvar:0.15", "wang:-0.75"} <= set(FRONTIER_MEASURES)

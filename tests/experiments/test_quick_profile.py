@@ -29,7 +29,10 @@ def test_quick_profile_scales_the_collection() -> None:
     assert QUICK.epsilon_decay_steps == round(10_000 * QUICK.collect_episodes / 300)
     s = QUICK.adapt(Setting("paper-3uav", 0.06, 500.0, 200.0))
     assert s.fraction == 0.3  # 3,000 of 100 x 100 transitions
-    assert QUICK.adapt(Setting("paper-3uav", 0.4, 500.0, 200.0)).fraction == 0.4  # never lowered
+    assert QUICK.adapt(Setting("paper-3uav", 0.16, 500.0, 200.0)).fraction == 0.5  # capped: the slice starts at 0.5
+    assert FULL.adapt(s) == s
+    fig7 = EXPERIMENT_DEFS["fig7"].settings(QUICK)
+    assert [x.fraction for x in fig7] == [0.5, 0.3]  # the two dataset sizes stay apart
     (cell, *_) = EXPERIMENT_DEFS["table3"].cells(QUICK, 1)
     assert cell.data == {"fraction": 0.3, "episodes": 100, "epsilon_decay_steps": 3333}
     assert dataset_key(resolve("paper-3uav"), DataParams(**cell.data)) != dataset_key(

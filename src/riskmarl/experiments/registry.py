@@ -37,7 +37,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
-from riskmarl.envs import resolve
 from riskmarl.errors import ConfigError
 from riskmarl.experiments.groups import (
     CENTRALISED,
@@ -86,18 +85,16 @@ class Profile:
     """Steps over which the behaviour DQN's exploration decays (None: its default, 10,000 steps,
     a third of the published 30,000-step run). A shorter collection keeps that proportion with a
     shorter decay, so that its dataset slice (from the midpoint) holds as little exploration."""
-    min_dataset_rows: int = 0
-    """Each dataset holds at least this many transitions: a setting's fraction is raised to
-    ``min_dataset_rows / (collect_episodes x episode length)`` (at most 0.5, the slice starts at the
-    midpoint). 0: the settings' fractions as they are."""
+    fraction_scale: float = 1.0
+    """Every setting's dataset fraction is multiplied by this (at most 0.5: the slice starts at the
+    midpoint), so that a shorter collection still gives datasets to learn from while the settings
+    keep their order (6 % < 16 %). 1: the settings' fractions as they are."""
 
     def adapt(self, setting: Setting) -> Setting:
-        """``setting`` with its dataset fraction raised to :attr:`min_dataset_rows` (see there)."""
-        if self.min_dataset_rows <= 0:
+        """``setting`` with its dataset fraction scaled by :attr:`fraction_scale` (see there)."""
+        if self.fraction_scale == 1.0:
             return setting
-        total = self.collect_episodes * resolve(setting.scenario).episode_length
-        fraction = min(0.5, max(setting.fraction, round(self.min_dataset_rows / total, 4)))
-        return replace(setting, fraction=fraction)
+        return replace(setting, fraction=min(0.5, round(setting.fraction * self.fraction_scale, 4)))
 
     def data_params(self) -> dict[str, Any]:
         """The collection parameters every dataset cell of the profile shares (``CellSpec.data``)."""
@@ -122,9 +119,10 @@ FULL = Profile(
     "full", epochs=150, eval_episodes=100, seeds=5, collect_episodes=300, power_weights=TRADEOFF_POWER_WEIGHTS
 )
 #: A small profile that still learns: a third of the published collection with the exploration
-#: decaying over the same third of it (3,333 of 10,000 steps), datasets of at least 3,000
-#: transitions (30 % of it; the full protocol's 6 % of 30,000 steps is 1,800), 60 epochs (about
-#: 1,400 gradient steps on 3,000 rows: the full protocol runs 2,100 on 1,800), 2 seeds.
+#: decaying over the first third of it (3,333 steps, as the full protocol's 10,000 of 30,000),
+#: dataset fractions x 5 (Table III's 6 % becomes 30 %, 3,000 transitions, where the full
+#: protocol's 6 % of 30,000 steps is 1,800; 16 % becomes 50 %), 60 epochs (about 1,400 gradient
+#: steps on 3,000 rows: the full protocol runs 2,100 on 1,800), 2 seeds.
 QUICK = Profile(
     "quick",
     epochs=60,
@@ -133,7 +131,7 @@ QUICK = Profile(
     collect_episodes=100,
     power_weights=(250.0, 500.0, 1000.0),
     epsilon_decay_steps=3333,
-    min_dataset_rows=3000,
+    fraction_scale=5.0,
 )
 
 

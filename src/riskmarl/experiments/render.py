@@ -304,8 +304,8 @@ def report_blocks(report: Report, ledger: dict[str, Any]) -> list[rp.Block]:
                         else ""
                     )
                     + (
-                        f", datasets of at least {profile.min_dataset_rows} transitions"
-                        if profile.min_dataset_rows
+                        f", dataset fractions x {profile.fraction_scale:g} (at most 50 %)"
+                        if profile.fraction_scale != 1.0
                         else ""
                     )
                     + "): where a section lists which of the paper's claims its numbers support, they are "
