@@ -90,3 +90,12 @@ class FakeTrainer:
         with open(run_dir / "metrics.csv", "w", newline="") as handle:
             handle.write("epoch,return_avg\n0,-1.5\n")
         (run_dir / "summary.json").write_text("{}")
+
+
+def tiny_reproduce_args(seeds: int = 2, epochs: int = 2) -> list[str]:
+    """Arguments of a tiny ``riskmarl reproduce --quick`` run (4 test episodes, 10 collection episodes,
+    2 workers, no progress bar) for the end-to-end tests."""
+    return [
+        "--quick", "--seeds", str(seeds), "--epochs", str(epochs), "--eval-episodes", "4",
+        "--collect-episodes", "10", "--workers", "2", "--no-progress",
+    ]

@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 import torch
+from fakes_sweep import tiny_reproduce_args
 
 import riskmarl.evaluate
 from riskmarl.cli import main
@@ -30,20 +31,7 @@ from riskmarl.frontier import COLUMNS
 
 torch.set_num_threads(1)
 
-TINY = [
-    "--quick",
-    "--seeds",
-    "2",
-    "--epochs",
-    "1",
-    "--eval-episodes",
-    "4",
-    "--collect-episodes",
-    "10",
-    "--workers",
-    "2",
-    "--no-progress",
-]
+TINY = tiny_reproduce_args(seeds=2, epochs=1)
 
 
 def test_the_experiment_is_data() -> None:

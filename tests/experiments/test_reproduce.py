@@ -9,26 +9,14 @@ from pathlib import Path
 
 import pytest
 import torch
+from fakes_sweep import tiny_reproduce_args
 
 from riskmarl.cli import main
 from riskmarl.experiments.reproduce import EXPERIMENT_DEFS, build_report, experiment_cells, resolve_profile
 
 torch.set_num_threads(1)
 
-TINY = [
-    "--quick",
-    "--seeds",
-    "2",
-    "--epochs",
-    "2",
-    "--eval-episodes",
-    "4",
-    "--collect-episodes",
-    "10",
-    "--workers",
-    "2",
-    "--no-progress",
-]
+TINY = tiny_reproduce_args(seeds=2, epochs=2)
 
 
 def figure_files(out: Path) -> list[Path]:
@@ -105,7 +93,7 @@ def test_reproduce_all_quick(tmp_path: Path) -> None:
     assert main(["reproduce", "all", "--out", str(out), *TINY]) == 0
     check_report(out)
     stems = {p.stem for p in figure_files(out)}
-    assert stems == {"fig4", "fig5", "fig6", "fig7", "fig8", "frontier"}
+    assert stems == {"fig4", "fig5", "fig6", "fig7", "fig8", "frontier", "ablation"}
     for name in EXPERIMENT_DEFS:
         assert (out / name / f"{name}.csv").is_file() and (out / name / f"{name}.md").is_file()
     # Shared cells ran once: the folder holds exactly the distinct cells of all experiments.

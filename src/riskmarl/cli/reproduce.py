@@ -1,4 +1,5 @@
-"""``riskmarl reproduce EXPERIMENT``: the paper's Figs. 4-8 and Table III (and the risk frontier), with a report."""
+"""``riskmarl reproduce EXPERIMENT``: the paper's Figs. 4-8 and Table III (and the risk frontier and the
+published-code ablation), with a report."""
 
 from __future__ import annotations
 
@@ -34,6 +35,12 @@ experiments (Sec. VI of the paper, and one beyond it):
             {FRONTIER_EPISODES_FACTOR} x the per-epoch test episodes (at most {FRONTIER_EPISODES}, as in the full
             profile) per run and measure, rolled out by each cell after training into its run
             folder's frontier.csv (joined in DIR/frontier/frontier.csv)
+  ablation  beyond the paper, the published code's defects: MA-CCQR and MA-CCQR-CVaR on Table III's
+            setting and on paper-2uav (16 %, P_risk 300), five learner variants each: the paper's
+            equations, quantile_loss=published-code, central_reward=per-agent,
+            optimizer_reset_per_batch=true, and all three. DIR/ablation/ablation.csv (mean and 95 %
+            interval per setting, algorithm and variant), a figure, a table, and each switch's
+            effect on average return, CVaR_0.15 and violations (difference from the paper's equations)
   all       every one of them (cells that several experiments share run once)
 
 The full profile is the paper's: {FULL.epochs} epochs, {FULL.eval_episodes} test episodes after each,

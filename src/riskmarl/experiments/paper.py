@@ -60,6 +60,14 @@ PAPER_CLAIMS: dict[str, list[str]] = {
         "Table III (3 UAVs): MA-CCQR-CVaR has fewer violations (5.83 %) than the risk-neutral MA-CCQR (8.56 %) "
         "and a larger CVaR_0.15 return, with a slightly better average return.",
     ],
+    "ablation": [
+        "(This experiment is not in the paper.) The paper's results are stated for its equations: the quantile "
+        "Huber loss weighted by the predicted quantile's tau_j (eqs. (12), (17), (25)), the team reward counted "
+        "once in the centralised target (eqs. (21), (26)), and one optimiser for the whole run.",
+        "The published code departs from them in three ways (a loss weighted by the target's tau_j', the reward "
+        "counted once per agent in the centralised quantile target, a fresh Adam optimiser per mini-batch); the "
+        "paper does not say which of its numbers, e.g. Table III's, these departures produced.",
+    ],
 }
 
 __all__ = ["PAPER_CLAIMS", "PAPER_NAMES", "PAPER_TABLE3"]

@@ -25,16 +25,23 @@ The algorithm groups come from the presets' config fields (:mod:`riskmarl.experi
 | fig8 | paper-3uav | lambda / 2.5, lambda swept | 6 % | MA-CIQL/CCQL, MA-CIQR/CCQR, MA-CIQR-CVaR/CCQR-CVaR |
 | table3 | paper-3uav | lambda / 2.5 = 200 | 6 % | MA-DCQN, MA-QR-DCQN, MA-CCQL, MA-CCQR, MA-CCQR-CVaR + online MA-DQN |
 | frontier | paper-2uav | 300 | 16 % | MA-CCQR-IQN, MA-CCQR on several risk measures; MA-CCQR-CVaR as reference |
+| ablation | paper-3uav and paper-2uav | 200 and 300 | 6 % and 16 % | MA-CCQR, MA-CCQR-CVaR, five learner variants |
 
 ``frontier`` is not an experiment of the paper: one trained model acting on several risk measures
 (deployment-time risk); its renderer (:mod:`riskmarl.experiments.render_frontier`) runs the
 frontier's rollouts once and caches them beside its figure.
+
+``ablation`` is not an experiment of the paper either: it trains MA-CCQR and MA-CCQR-CVaR with the
+published code's defects switched on (:data:`ABLATION_VARIANTS`, :attr:`Experiment.variants`), one
+at a time and all together, beside the paper's equations; its renderer is
+:mod:`riskmarl.experiments.render_ablation`. A variant's learner overrides are part of its cells'
+folder names, so the paper-equations variant's cells are Table III's and the frontier's cells.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from riskmarl.errors import ConfigError
@@ -53,7 +60,7 @@ TRADEOFF_POWER_WEIGHTS = (100.0, 250.0, 500.0, 1000.0, 2500.0)
 NAME_KEYS = ("scenario", "fraction", "power_weight", "risk_penalty")
 #: Parameters in an idle cell's folder name (it has no dataset and uses the scenario as it is).
 IDLE_NAME_KEYS = ("scenario",)
-EXPERIMENTS = ("fig4", "fig5", "fig6", "fig7", "fig8", "table3", "frontier")
+EXPERIMENTS = ("fig4", "fig5", "fig6", "fig7", "fig8", "table3", "frontier", "ablation")
 #: The algorithms of the frontier: an implicit quantile head and a fixed head with xi = 1, each acting
 #: on several measures, and the paper's fixed-xi MA-CCQR-CVaR as reference (centralised, as Table III).
 FRONTIER_ALGOS = ("ma-ccqr-iqn", "ma-ccqr", "ma-ccqr-cvar")
@@ -64,6 +71,22 @@ FRONTIER_EPISODES = 1000
 #: ... that is, this many times the per-epoch test episodes of the cell (100 in the full profile),
 #: at most the above.
 FRONTIER_EPISODES_FACTOR = 10
+#: The label of the variant without learner overrides (the paper's equations).
+PAPER_VARIANT = "paper"
+#: The variants of the ablation: a label and the learner overrides (published-code ablation switches
+#: of :class:`riskmarl.algos.LearnerConfig`): the paper's equations, each switch on its own, all three.
+ABLATION_VARIANTS: tuple[tuple[str, dict[str, Any]], ...] = (
+    (PAPER_VARIANT, {}),
+    ("quantile-loss", {"quantile_loss": "published-code"}),
+    ("central-reward", {"central_reward": "per-agent"}),
+    ("optimizer-reset", {"optimizer_reset_per_batch": True}),
+    (
+        "all-three",
+        {"quantile_loss": "published-code", "central_reward": "per-agent", "optimizer_reset_per_batch": True},
+    ),
+)
+#: The algorithms of the ablation (centralised quantile learners: every switch applies to them).
+ABLATION_ALGOS = ("ma-ccqr", "ma-ccqr-cvar")
 
 
 @dataclass(frozen=True)
@@ -165,6 +188,16 @@ class Experiment:
     """The seed-0 cells also record the first test episode of their final policy (Fig. 6)."""
     frontier: bool = False
     """Every cell also rolls its final policy out on each risk measure of the frontier."""
+    variants: tuple[tuple[str, dict[str, Any]], ...] = field(default=((PAPER_VARIANT, {}),), hash=False)
+    """Learner variants, each a label and learner overrides (fields of the learner config): every
+    algorithm x setting x seed runs once per variant. The overrides' keys join the cells' folder
+    names, so a variant without overrides gives the cells every other experiment has."""
+
+    def variant_of(self, cell: CellSpec) -> str | None:
+        """The label of the variant ``cell`` belongs to (None: none of them)."""
+        keys = {k for _, overrides in self.variants for k in overrides}
+        extra = {k: v for k, v in cell.learner.items() if k in keys}
+        return next((label for label, overrides in self.variants if dict(overrides) == extra), None)
 
     def settings(self, profile: Profile) -> list[Setting]:
         """The settings the cells run in ``profile`` (:meth:`Profile.adapt` of the paper's)."""
@@ -179,7 +212,8 @@ class Experiment:
         for setting in self.settings(profile):
             for algo in self.algos:
                 cells += [
-                    make_cell(algo, seed, setting, profile, (*(first if seed == 0 else ()), *every))
+                    make_cell(algo, seed, setting, profile, (*(first if seed == 0 else ()), *every), overrides)
+                    for _, overrides in self.variants
                     for seed in range(seeds)
                 ]
             if self.online_row:
@@ -198,15 +232,28 @@ class Experiment:
         return [*self.cells(profile, seeds), *self.idle_cells(profile)]
 
 
-def make_cell(algo: str, seed: int, s: Setting, profile: Profile, extras: Sequence[str] = ()) -> CellSpec:
+def make_cell(
+    algo: str,
+    seed: int,
+    s: Setting,
+    profile: Profile,
+    extras: Sequence[str] = (),
+    learner: Mapping[str, Any] | None = None,
+) -> CellSpec:
+    """A cell of ``algo`` at setting ``s``; ``learner``: overrides of learner-config fields (beside
+    the profile's epochs and test episodes), whose keys join the folder name (:data:`NAME_KEYS`)."""
+    overrides = dict(learner or {})
+    clash = sorted(set(overrides) & {"epochs", "eval_episodes"})
+    if clash:
+        raise ConfigError(f"learner: {', '.join(clash)} is set by the profile; allowed: other learner fields")
     return CellSpec(
         algo=algo,
         seed=seed,
         scenario=s.scenario,
         env={"power_weight": float(s.power_weight), "risk_penalty": float(s.risk_penalty)},
         data={"fraction": float(s.fraction), **profile.data_params()},
-        learner={"epochs": profile.epochs, "eval_episodes": profile.eval_episodes},
-        name_keys=NAME_KEYS,
+        learner={"epochs": profile.epochs, "eval_episodes": profile.eval_episodes, **overrides},
+        name_keys=(*NAME_KEYS, *sorted(overrides)),
         kind="behaviour" if algo == BEHAVIOUR_ALGO else "train",
         extras=tuple(extras),
     )
@@ -287,6 +334,16 @@ EXPERIMENT_DEFS: dict[str, Experiment] = {
         renderer="frontier",
         frontier=True,
     ),
+    "ablation": Experiment(
+        "ablation",
+        "Published-code ablation (beyond the paper)",
+        "MA-CCQR and MA-CCQR-CVaR with the published code's defects, one at a time and together "
+        "(3 UAVs, P_risk = 200, 6 %; 2 UAVs, P_risk = 300, 16 %)",
+        ABLATION_ALGOS,
+        lambda p: [Setting("paper-3uav", 0.06, 500.0, 200.0), Setting("paper-2uav", 0.16, 500.0, 300.0)],
+        renderer="ablation",
+        variants=ABLATION_VARIANTS,
+    ),
 }
 
 
@@ -326,6 +383,8 @@ def experiment_cells(names: Sequence[str], profile: Profile, seeds: int) -> list
 
 
 __all__ = [
+    "ABLATION_ALGOS",
+    "ABLATION_VARIANTS",
     "EXPERIMENTS",
     "EXPERIMENT_DEFS",
     "FRONTIER_ALGOS",
@@ -335,6 +394,7 @@ __all__ = [
     "FULL",
     "IDLE_NAME_KEYS",
     "NAME_KEYS",
+    "PAPER_VARIANT",
     "QUICK",
     "TRADEOFF_POWER_WEIGHTS",
     "Experiment",

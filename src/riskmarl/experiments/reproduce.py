@@ -50,6 +50,7 @@ from riskmarl.experiments.registry import (
     resolve_profile,
 )
 from riskmarl.experiments.render import convergence_epoch, render_report
+from riskmarl.experiments.render_ablation import render_ablation  # noqa: F401 (registers the renderer "ablation")
 from riskmarl.experiments.render_frontier import render_frontier  # registers the renderer "frontier"
 from riskmarl.experiments.sweep import run_sweep
 from riskmarl.experiments.writer import LEDGER, read_ledger, write_artifacts, write_report
