@@ -40,6 +40,7 @@ from riskmarl.frontier import DEFAULT_MEASURES
 from riskmarl.nets import NetSpec, make_net
 from riskmarl.policy import load_policy, save_policy
 from riskmarl.risk import parse_risk_list
+from train_epoch import matmul_rate  # a sibling script: benchmarks/ is on the path
 
 TARGET_S = 60.0
 
@@ -58,17 +59,6 @@ def make_runs(folder: Path, n_runs: int, algo: str = "ma-ccqr-iqn") -> list[Path
         save_policy(path, make_net(spec), env, c.risk_level, meta, c.risk, c.n_acting_fractions)
         paths.append(path.parent)
     return paths
-
-
-def matmul_rate(n_agents: int, batch: int, width: int, repeats: int = 100) -> float:
-    """Measured FLOP/s of ``torch.baddbmm`` on ``[I, B, W] x [I, W, W]`` (the hidden layer's shape)."""
-    x, w, b = torch.randn(n_agents, batch, width), torch.randn(n_agents, width, width), torch.randn(n_agents, 1, width)
-    for _ in range(10):
-        torch.baddbmm(b, x, w)
-    t = time.perf_counter()
-    for _ in range(repeats):
-        torch.baddbmm(b, x, w)
-    return 2.0 * n_agents * batch * width * width / ((time.perf_counter() - t) / repeats)
 
 
 def main() -> None:
@@ -114,7 +104,7 @@ def main() -> None:
         spec = policy.net.spec
         dims = (spec.in_dim, *spec.hidden, spec.n_actions)
         flops = 2 * spec.n_agents * sum(a * b for a, b in itertools.pairwise(dims)) * args.episodes * env.episode_length
-        floor = flops / matmul_rate(spec.n_agents, args.episodes, spec.hidden[-1])
+        floor = flops / matmul_rate(spec.n_agents, args.episodes, spec.hidden[-1], repeats=100)
 
     own = next((line for line in done.stdout.splitlines() if "rollouts of" in line), "")
     found = re.search(r" in ([0-9.]+) s;", own)

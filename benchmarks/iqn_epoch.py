@@ -34,10 +34,9 @@ import numpy as np
 import torch
 
 from riskmarl.algos import learner_config
-from riskmarl.data import collect_dataset, load_dataset
-from riskmarl.envs import get_preset
 from riskmarl.evaluate import evaluate_policy
 from riskmarl.learner import OfflineLearner, transitions_from
+from train_epoch import get_dataset  # a sibling script: benchmarks/ is on the path
 
 #: (label, preset, overrides, the fixed-head preset it is compared with)
 VARIANTS: tuple[tuple[str, str, dict[str, Any], str], ...] = (
@@ -48,14 +47,6 @@ VARIANTS: tuple[tuple[str, str, dict[str, Any], str], ...] = (
     ("ma-ciqr-iqn (batch)", "ma-ciqr-iqn", {}, "ma-ciqr"),
     ("ma-ciqr-iqn (transition)", "ma-ciqr-iqn", {"fraction_sampling": "transition"}, "ma-ciqr"),
 )
-
-
-def get_dataset(path: str | None, workdir: Path) -> Any:
-    if path:
-        return load_dataset(path)
-    env = get_preset("paper-2uav")
-    out = collect_dataset(env, workdir / "random-16pct.h5", behaviour="random", fraction=0.16, progress=False)
-    return load_dataset(out)
 
 
 def main() -> None:

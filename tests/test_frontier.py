@@ -19,7 +19,6 @@ from riskmarl.frontier import (
     FRONTIER_COLUMNS,
     FrontierRun,
     difference_of_means,
-    file_sha256,
     frontier_figure,
     paired_relative_change,
     plan,
@@ -28,6 +27,7 @@ from riskmarl.frontier import (
     summarise,
     write_frontier_csv,
 )
+from riskmarl.io import file_sha256
 from riskmarl.nets import NetSpec, make_net
 from riskmarl.policy import load_policy, save_policy
 

@@ -27,7 +27,8 @@ recorded positions; the paper evaluates 100).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -149,6 +150,21 @@ class Rollout:
             "sum_power_w": float(self.sum_power_w.mean()),
             "sum_power": float(self.sum_power.mean()),
         }
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run the block with ``n`` torch intra-op threads (0: leave torch's setting), then restore it
+    (training and the risk frontier run on a fixed count, so that their numbers are reproducible)."""
+    import torch
+
+    before = torch.get_num_threads()
+    if n > 0:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def tail_metrics(returns: np.ndarray, dataset_worst: float | None = None) -> dict[str, float]:
@@ -292,5 +308,6 @@ __all__ = [
     "memory_text",
     "rollout",
     "tail_metrics",
+    "torch_threads",
     "visit_counts",
 ]

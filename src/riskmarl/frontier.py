@@ -29,12 +29,10 @@ frontier``); it takes loaded policies, not paths.
 from __future__ import annotations
 
 import csv
-import hashlib
 import math
 import os
 import sys
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
@@ -76,15 +74,6 @@ Warn = Callable[[str], None]
 def warn_stderr(message: str) -> None:
     """Print ``riskmarl: warning: MESSAGE`` on stderr (the default of :func:`run_frontier`)."""
     print(f"riskmarl: warning: {message}", file=sys.stderr)
-
-
-def file_sha256(path: str | os.PathLike[str]) -> str:
-    """The SHA-256 of a file's bytes (hex), what a cached row of a run is keyed by."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 # ================================================================================ runs and tasks
@@ -224,20 +213,6 @@ def _progress_bar(total: int, progress: bool) -> Any:
     return tqdm(total=total, unit="rollout", desc="frontier", dynamic_ncols=True, leave=False)
 
 
-@contextmanager
-def torch_threads(n: int) -> Iterator[None]:
-    """Run the block with ``n`` torch intra-op threads (0: leave torch's setting), then restore it."""
-    import torch
-
-    before = torch.get_num_threads()
-    if n > 0:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 def run_frontier(
     runs: Sequence[FrontierRun],
     measures: Sequence[RiskMeasure | str],
@@ -277,7 +252,7 @@ def run_frontier(
             )
             hit = reuse.get(key) if task.run.sha256 else None
             if hit is None:
-                with torch_threads(threads):
+                with ev.torch_threads(threads):
                     hit = evaluate_task(task, episodes, seed)
             rows.append(dict(hit))
             if bar is not None:
@@ -572,7 +547,6 @@ __all__ = [
     "check_frontier_episodes",
     "difference_of_means",
     "evaluate_task",
-    "file_sha256",
     "frontier_figure",
     "paired_relative_change",
     "plan",
@@ -582,7 +556,6 @@ __all__ = [
     "run_frontier",
     "summarise",
     "summary_table",
-    "torch_threads",
     "values",
     "warn_stderr",
     "write_frontier",

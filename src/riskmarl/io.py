@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import errno
+import hashlib
 import io
 import json
 import os
@@ -255,6 +256,15 @@ def remove_stale_temporaries(folder: PathLike, *, recursive: bool = False) -> li
     return removed
 
 
+def file_sha256(path: PathLike) -> str:
+    """The SHA-256 of a file's bytes (hex), read in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 __all__ = [
     "TMP_SUFFIX",
     "atomic_path",
@@ -265,6 +275,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "csv_text",
+    "file_sha256",
     "is_temporary",
     "publish_dir",
     "read_metrics_csv",

@@ -50,7 +50,7 @@ from riskmarl import __version__
 from riskmarl.algos import LearnerConfig, get_algorithm
 from riskmarl.envs.config import EnvConfig
 from riskmarl.errors import CheckpointError, ConfigError, DatasetError
-from riskmarl.evaluate import TEST_SEED, GreedyActor, evaluate_policy
+from riskmarl.evaluate import TEST_SEED, GreedyActor, evaluate_policy, torch_threads
 from riskmarl.losses import LossTerms, offline_loss
 from riskmarl.nets import ImplicitQuantileMLP, NetSpec, make_net
 from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
@@ -276,7 +276,6 @@ class OfflineLearner:
         if self.implicit:
             self.acting_fractions = self.measure.acting_fractions(config.n_acting_fractions)  # [K]
             self.next_weights = None
-            self.taus = self.acting_fractions
         else:
             self.taus = quantile_midpoints(config.n_quantiles, config.risk_level)  # [N]
             self.next_weights = head_weights(self.measure, config.n_quantiles, config.risk_level)
@@ -291,27 +290,12 @@ class OfflineLearner:
         """The mini-batch loss (:func:`riskmarl.losses.offline_loss`) with gradients to the online net."""
         if self.implicit:
             return self._implicit_loss(batch)
-        cfg = self.config
         values = self.net(batch.observations)  # [B, I, A, N]
         with torch.no_grad():
             target_next = self.target(batch.next_observations)  # [B, I, A, N]
             weights = self.next_weights
             next_actions = None if weights is None else weighted_greedy_actions(target_next, weights)
-        return offline_loss(
-            values,
-            target_next,
-            batch.actions,
-            batch.rewards,
-            batch.dones,
-            taus=self.taus,
-            gamma=cfg.gamma,
-            mixing=cfg.mixing,
-            cql_alpha=cfg.cql_alpha,
-            huber_kappa=cfg.huber_kappa,
-            next_actions=next_actions,
-            quantile_loss=cfg.quantile_loss,
-            central_reward=cfg.central_reward,
-        )
+        return self._offline_loss(batch, values, target_next, self.taus, next_actions)
 
     def _implicit_loss(self, batch: Transitions) -> LossTerms:
         """IQN's loss: sampled fractions for the prediction and the target (Dabney et al. 2018, eq. (3))."""
@@ -327,6 +311,19 @@ class OfflineLearner:
             w, bias = target.folded_head(self.acting_fractions)  # the measure at the K acting fractions
             next_actions = torch.baddbmm(bias, psi, w).argmax(dim=-1).T  # [B, I]
             target_next = target.quantiles(psi, target_taus)  # [B, I, A, N']
+        return self._offline_loss(batch, values, target_next, taus, next_actions, distributional=True)
+
+    def _offline_loss(
+        self,
+        batch: Transitions,
+        values: torch.Tensor,
+        target_next: torch.Tensor,
+        taus: torch.Tensor,
+        next_actions: torch.Tensor | None,
+        distributional: bool | None = None,
+    ) -> LossTerms:
+        """:func:`riskmarl.losses.offline_loss` of ``batch`` with every loss field of the config."""
+        cfg = self.config
         return offline_loss(
             values,
             target_next,
@@ -339,7 +336,8 @@ class OfflineLearner:
             cql_alpha=cfg.cql_alpha,
             huber_kappa=cfg.huber_kappa,
             next_actions=next_actions,
-            distributional=True,
+            distributional=distributional,
+            quantile_loss=cfg.quantile_loss,
             central_reward=cfg.central_reward,
         )
 
@@ -467,7 +465,7 @@ def train(
     folder.check_dataset(existing, sha, config.dataset)
     data = transitions_from(dataset)
 
-    with _torch_threads(config.threads):
+    with torch_threads(config.threads):
         learner = OfflineLearner.for_env(config.learner, env_config, seed=config.seed)
         shuffle = np.random.default_rng(config.seed)
         initial_loss = learner.mean_loss(data)  # the reference of the divergence warning
@@ -579,17 +577,6 @@ def _summary(
         "eval_s_total": float(sum(r["eval_s"] for r in history)),
         "out_dir": str(out),
     }
-
-
-@contextmanager
-def _torch_threads(n: int) -> Iterator[None]:
-    before = torch.get_num_threads()
-    if n > 0:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 @contextmanager

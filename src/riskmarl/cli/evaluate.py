@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -247,7 +246,8 @@ def dataset_worst(given: str | None, source: Path) -> tuple[Path | None, float |
     """The dataset whose worst complete episode the test episodes are compared with, and that
     episode's return / 1000: ``--dataset`` if given, else the dataset a run folder was trained on
     when its file is still where the run recorded it, with the same checksum (else none)."""
-    from riskmarl.data import dataset_card, load_dataset
+    from riskmarl.data import load_dataset
+    from riskmarl.data.card import worst_episode_return
 
     path: Path | None = Path(given) if given else None
     if path is None:
@@ -268,5 +268,4 @@ def dataset_worst(given: str | None, source: Path) -> tuple[Path | None, float |
         path = recorded
     else:
         data = load_dataset(path)
-    worst = float(dataset_card(data)["behaviour_return"]["min"])
-    return (path, None) if math.isnan(worst) else (path, worst)
+    return path, worst_episode_return(data)

@@ -102,12 +102,12 @@ def run(args: argparse.Namespace) -> int:
         TABLE_COLUMNS,
         FrontierRun,
         Role,
-        file_sha256,
         run_frontier,
         summarise,
         summary_table,
         write_frontier,
     )
+    from riskmarl.io import file_sha256
 
     measures = parse_risk_list(args.risk)
     out = Path(args.out)

@@ -49,12 +49,25 @@ def _stats(values: np.ndarray) -> dict[str, float | int]:
     }
 
 
+def complete_episode_returns(ds: OfflineDataset) -> np.ndarray:
+    """The test return / 1000 (episode sum of ``test_reward``, the paper's) of every complete episode."""
+    complete = [(a, b) for a, b, done in ds.episodes() if done]
+    return np.array([ds.infos["test_reward"][a:b].astype(np.float64).sum() for a, b in complete]) / 1000.0
+
+
+def worst_episode_return(ds: OfflineDataset) -> float | None:
+    """The test return / 1000 of the worst complete episode (the card's ``behaviour_return.min``);
+    None for a dataset without a complete episode."""
+    returns = complete_episode_returns(ds)
+    return float(returns.min()) if returns.size else None
+
+
 def dataset_card(ds: OfflineDataset) -> dict[str, Any]:
     """The card of a dataset as a JSON-ready dict (see the module docstring)."""
     env = ds.env_config
     episodes = ds.episodes()
     complete = [(a, b) for a, b, done in episodes if done]
-    test_returns = np.array([ds.infos["test_reward"][a:b].astype(np.float64).sum() for a, b in complete]) / 1000.0
+    test_returns = complete_episode_returns(ds)
     team_returns = np.array([ds.rewards[a:b].astype(np.float64).sum() for a, b in complete]) / 1000.0
     n_actions = env.n_actions
     joint = {tuple(row) for row in ds.actions.tolist()}
@@ -181,4 +194,11 @@ def _source_lines(source: Any) -> list[str]:
     return lines
 
 
-__all__ = ["CARD_CVAR_LEVEL", "cvar", "dataset_card", "format_card"]
+__all__ = [
+    "CARD_CVAR_LEVEL",
+    "complete_episode_returns",
+    "cvar",
+    "dataset_card",
+    "format_card",
+    "worst_episode_return",
+]

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import array
 import csv
-import hashlib
 import json
 import os
 import re
@@ -62,6 +61,7 @@ from riskmarl.data.dataset import (
 from riskmarl.envs import EnvConfig, power_table, resolve
 from riskmarl.envs.config import DIRECTIONS, N_DIRECTIONS
 from riskmarl.errors import ConfigError, DatasetError
+from riskmarl.io import file_sha256
 
 ImportFormat = Literal["published-csv"]
 IMPORT_FORMATS: tuple[str, ...] = get_args(ImportFormat)
@@ -592,7 +592,7 @@ def _dataset(
             "format": fmt,
             "code": PUBLISHED_CODE,
             "file": path.name,
-            "sha256": _file_sha256(path),
+            "sha256": file_sha256(path),
             "bytes": path.stat().st_size,
             "rows": t,
             "index": [int(index[0]), int(index[-1])],
@@ -638,14 +638,6 @@ def _dataset(
     validate_dataset(ds, str(path), env)
     json.dumps(ds.metadata, allow_nan=False)  # strict JSON, as save_dataset writes it
     return ds
-
-
-def _file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 __all__ = [

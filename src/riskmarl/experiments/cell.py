@@ -54,7 +54,14 @@ import numpy as np
 from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.experiments.cache import CollectFn, cached_dataset_path, ensure_dataset
 from riskmarl.experiments.spec import LEARNER_KEYS_SET_BY_SWEEP, CellSpec, dataset_key
-from riskmarl.io import atomic_path, atomic_write_json, atomic_write_text, read_metrics_csv, write_metrics_csv
+from riskmarl.io import (
+    atomic_path,
+    atomic_write_json,
+    atomic_write_text,
+    file_sha256,
+    read_metrics_csv,
+    write_metrics_csv,
+)
 
 CELL_FILE = "cell.json"
 CELL_STATUS_FILE = "cell_status.json"
@@ -281,12 +288,12 @@ def tail_policy_path(cell: CellSpec, run_dir: Path) -> Path | None:
 
 
 def dataset_worst_return(dataset: Path) -> float | None:
-    """The return / 1000 of the worst complete episode of ``dataset`` (its card's
-    ``behaviour_return.min``); None for a dataset without a complete episode."""
-    from riskmarl.data import dataset_card, load_dataset
+    """The return / 1000 of the worst complete episode of ``dataset``
+    (:func:`riskmarl.data.card.worst_episode_return`); None for a dataset without a complete episode."""
+    from riskmarl.data import load_dataset
+    from riskmarl.data.card import worst_episode_return
 
-    worst = float(dataset_card(load_dataset(dataset))["behaviour_return"]["min"])
-    return None if math.isnan(worst) else worst
+    return worst_episode_return(load_dataset(dataset))
 
 
 def record_tail(cell: CellSpec, run_dir: Path) -> None:
@@ -358,7 +365,7 @@ def record_frontier(cell: CellSpec, run_dir: Path) -> None:
     labelled ``runs/<cell name>``) go to ``frontier.csv``."""
     from riskmarl.evaluate import TEST_SEED
     from riskmarl.experiments.registry import FRONTIER_MEASURES, frontier_episodes
-    from riskmarl.frontier import FrontierRun, file_sha256, run_frontier, write_frontier_csv
+    from riskmarl.frontier import FrontierRun, run_frontier, write_frontier_csv
     from riskmarl.policy import load_policy
 
     path = run_dir / POLICY_FILE
