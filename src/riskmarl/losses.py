@@ -87,19 +87,19 @@ def quantile_huber_loss(
     assert pred.shape[:-1] == target.shape[:-1], f"pred {tuple(pred.shape)} vs target {tuple(target.shape)}"
     u = target.detach().unsqueeze(-2) - pred.unsqueeze(-1)  # [..., N, N'] u_jj' = target_j' - pred_j
     if variant == "paper":
-        weight = (taus.unsqueeze(-1) - (u.detach() < 0).to(pred.dtype)).abs()  # [..., N, N'] |tau_j - 1{u<0}|
-        per_pair = weight * huber(u, kappa) / kappa  # [..., N, N']
-        return per_pair.sum(dim=(-2, -1)) / (n * n_target)  # [...]
-    if variant == "published-code":
+        pair_taus, pairs = taus.unsqueeze(-1), n * n_target  # tau_j of the predicted quantile; the average
+    elif variant == "published-code":
         if taus.dim() != 1 or n_target != n:
             raise ValueError(
                 f"quantile_loss: 'published-code' needs fixed fractions taus [N] and N' = N; "
                 f"found taus {tuple(taus.shape)}, N = {n}, N' = {n_target}"
             )
-        weight = (taus - (u.detach() < 0).to(pred.dtype)).abs()  # [..., N, N'] |tau_j' - 1{u<0}|
-        per_pair = weight * huber(u, kappa) / kappa  # [..., N, N']
-        return per_pair.sum(dim=(-2, -1)) / n  # [...]: N times the paper's 1 / N^2 average
-    raise ValueError(f"quantile_loss: {variant!r}; allowed: {', '.join(QUANTILE_LOSSES)}")
+        pair_taus, pairs = taus, n  # tau_j' of the target; N times the paper's 1 / N^2 average
+    else:
+        raise ValueError(f"quantile_loss: {variant!r}; allowed: {', '.join(QUANTILE_LOSSES)}")
+    weight = (pair_taus - (u.detach() < 0).to(pred.dtype)).abs()  # [..., N, N'] |tau - 1{u<0}|
+    per_pair = weight * huber(u, kappa) / kappa  # [..., N, N']
+    return per_pair.sum(dim=(-2, -1)) / pairs  # [...]
 
 
 def squared_td_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -87,15 +87,13 @@ class GreedyActor:
         with torch.no_grad():
             layers = [m for m in net.hidden if isinstance(m, BatchedLinear)]
             self._hidden = [(m.weight.detach().clone(), m.bias.detach().clone()) for m in layers]
+            self._weights: torch.Tensor | None = None  # a fixed head's bin weights (None: the plain mean)
             if isinstance(net, ImplicitQuantileMLP):
                 measure = self.measure or parse_risk("mean")
                 self._fractions = measure.acting_fractions(n_acting_fractions)  # [K]
-                self._weights = None
                 self._head_w, self._head_b = net.folded_head(self._fractions)
             else:
-                self._weights = None
                 if self.measure is not None:
-                    check_measure_fits(self.measure, spec.n_quantiles, risk_level)
                     self._weights = head_weights(self.measure, spec.n_quantiles, risk_level)
                 if fold_quantiles:
                     self._head_w, self._head_b = net.folded_head(self._weights)  # [I, H, A], [I, 1, A]

@@ -123,14 +123,6 @@ RISK_FORMS = (
 _BOUNDS = {"cvar": (0.0, 1.0), "wang": (-5.0, 5.0), "cpw": (0.28, 5.0), "pow": (-10.0, 10.0)}
 
 
-def _ndtr(x: torch.Tensor) -> torch.Tensor:
-    return torch.special.ndtr(x)
-
-
-def _ndtri(p: torch.Tensor) -> torch.Tensor:
-    return torch.special.ndtri(p)
-
-
 @dataclass(frozen=True)
 class RiskMeasure:
     """A distortion risk measure of the return (see the module docstring). Frozen; build with
@@ -190,7 +182,7 @@ class RiskMeasure:
         elif self.name == "cvar":
             out = p * t
         elif self.name == "wang":
-            out = _ndtr(_ndtri(t) + p)
+            out = torch.special.ndtr(torch.special.ndtri(t) + p)
         elif self.name == "cpw":
             num = t.pow(p)
             out = num / (num + (1.0 - t).pow(p)).pow(1.0 / p)
@@ -207,7 +199,7 @@ class RiskMeasure:
         if self.name == "cvar":
             return (x / p).clamp(max=1.0)
         if self.name == "wang":
-            return _ndtr(_ndtri(x) - p)
+            return torch.special.ndtr(torch.special.ndtri(x) - p)
         if self.name == "pow":
             return x.pow(1.0 + p) if p >= 0 else 1.0 - (1.0 - x).pow(1.0 - p)
         # cpw: invert the increasing beta by bisection (60 halvings: float64 resolution)

@@ -411,9 +411,12 @@ def _setting_value(s: Setting, key: str) -> str:
     return str(getattr(s, key))
 
 
-def _figure(ctx: Context, figure: Figure, caption: str) -> tuple[rp.Image, FigureArtifact]:
-    """The figure as an artifact ``<exp>/<exp>.png / .pdf`` and the block that shows it."""
-    artifact = FigureArtifact(f"{ctx.folder}/{ctx.exp.name}", figure)
+def _figure(
+    ctx: Context, figure: Figure, caption: str, stem: str | None = None
+) -> tuple[rp.Image, FigureArtifact]:
+    """The figure as an artifact ``<stem>.png / .pdf`` (default stem ``<exp>/<exp>``) and the block
+    that shows it."""
+    artifact = FigureArtifact(stem or f"{ctx.folder}/{ctx.exp.name}", figure)
     png = next(p for p in artifact.files if p.endswith(".png"))
     return rp.Image(png, caption, links=artifact.files), artifact
 
@@ -892,17 +895,13 @@ def _ecdf_image(
             (g.dataset_worst() for (_, t), g in groups.items() if t == s and g.dataset_worst() is not None), None
         )
         panels.append(EcdfPanel(_setting_title(s), lines, worst))
-    artifact = FigureArtifact(
-        f"{_tail_folder(ctx)}/{ctx.exp.name}_ecdf",
-        ecdf_figure(panels, suptitle=f"{ctx.exp.paper} (ours): tail of the returns"),
-    )
-    png = next(p for p in artifact.files if p.endswith(".png"))
     caption = (
         f"{ctx.exp.paper} (ours): empirical CDF of the test-episode returns of the final policies (all seeds' "
         "test episodes pooled, returns / 1000); the left end is the tail. Dashed: the return of the training "
         "dataset's worst complete episode."
     )
-    return rp.Image(png, caption, links=artifact.files), artifact
+    figure = ecdf_figure(panels, suptitle=f"{ctx.exp.paper} (ours): tail of the returns")
+    return _figure(ctx, figure, caption, f"{_tail_folder(ctx)}/{ctx.exp.name}_ecdf")
 
 
 def _visits_image(
@@ -925,18 +924,14 @@ def _visits_image(
             rows.append((env, panels))
     if not rows:
         return None
-    artifact = FigureArtifact(
-        f"{_tail_folder(ctx)}/{ctx.exp.name}_visits",
-        visits_figure(rows, suptitle=f"{ctx.exp.paper} (ours): where the final policies fly"),
-    )
-    png = next(p for p in artifact.files if p.endswith(".png"))
     caption = (
         f"{ctx.exp.paper} (ours): share of UAV-steps in each cell on the test episodes (every UAV, step and "
         "seed of the final policies), one panel per algorithm"
         + (" and setting (rows)" if len(rows) > 1 else "")
         + "; outlined in red: the risk region; crosses: the devices."
     )
-    return rp.Image(png, caption, links=artifact.files), artifact
+    figure = visits_figure(rows, suptitle=f"{ctx.exp.paper} (ours): where the final policies fly")
+    return _figure(ctx, figure, caption, f"{_tail_folder(ctx)}/{ctx.exp.name}_visits")
 
 
 def tail_section(ctx: Context) -> tuple[list[rp.Block], list[Artifact]]:

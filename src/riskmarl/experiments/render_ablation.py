@@ -39,10 +39,10 @@ from riskmarl.experiments.render import (
     Artifact,
     Context,
     CsvArtifact,
-    FigureArtifact,
     Rendered,
     TextArtifact,
     _at,
+    _figure,
     _setting_title,
     tail_section,
 )
@@ -278,16 +278,13 @@ def render_ablation(ctx: Context) -> Rendered:
         )
     ]
     if any(r["n"] for r in summary):
-        artifact = FigureArtifact(f"{folder}/{name}", ablation_figure(summary, settings, algos, variants))
-        png = next(p for p in artifact.files if p.endswith(".png"))
-        blocks.append(
-            rp.Image(
-                png,
-                f"{ctx.exp.paper} (ours): final-epoch test metrics per variant (returns / 1000); mean over training "
-                "seeds with 95 % bootstrap intervals.",
-                links=artifact.files,
-            )
+        image, artifact = _figure(
+            ctx,
+            ablation_figure(summary, settings, algos, variants),
+            f"{ctx.exp.paper} (ours): final-epoch test metrics per variant (returns / 1000); mean over training "
+            "seeds with 95 % bootstrap intervals.",
         )
+        blocks.append(image)
         artifacts.append(artifact)
     else:
         blocks.append(rp.Para("No figure: no cell of the experiment has finished yet."))

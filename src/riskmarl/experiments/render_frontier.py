@@ -42,9 +42,9 @@ from riskmarl.experiments.render import (
     Artifact,
     Context,
     CsvArtifact,
-    FigureArtifact,
     Rendered,
     TextArtifact,
+    _figure,
     tail_section,
 )
 from riskmarl.frontier import (
@@ -180,18 +180,15 @@ def render_frontier(ctx: Context) -> Rendered:
     text = rp.markdown_table(TABLE_COLUMNS, table_rows)
     if rows:
         figure = frontier_figure(summary, measures, title=f"{ctx.exp.paper} (ours): {ctx.exp.title}")
-        artifact = FigureArtifact(f"{folder}/{ctx.exp.name}", figure)
-        png = next(p for p in artifact.files if p.endswith(".png"))
-        blocks.append(
-            rp.Image(
-                png,
-                f"{ctx.exp.paper} (ours): the final policies acting greedily on each risk measure, on {episodes} test "
-                f"episodes (seeds {TEST_SEED} ..); mean over training seeds with 95 % bootstrap intervals over the "
-                "seeds on both axes, a model's measures connected from risk-neutral to risk-averse; stars: the "
-                "fixed-xi runs on their own measure.",
-                links=artifact.files,
-            )
+        image, artifact = _figure(
+            ctx,
+            figure,
+            f"{ctx.exp.paper} (ours): the final policies acting greedily on each risk measure, on {episodes} test "
+            f"episodes (seeds {TEST_SEED} ..); mean over training seeds with 95 % bootstrap intervals over the "
+            "seeds on both axes, a model's measures connected from risk-neutral to risk-averse; stars: the "
+            "fixed-xi runs on their own measure.",
         )
+        blocks.append(image)
         artifacts += [
             artifact,
             CsvArtifact(f"{folder}/{CSV_FILE}", rows),
