@@ -119,10 +119,19 @@ class LearnerConfig:
     recommendations; only with mixing vdn."""
 
     optimizer_reset_per_batch: bool = False
-    """true or false. true: an ABLATION that reproduces a defect of the published centralised code,
+    """On: an ABLATION that reproduces a defect of the published centralised code,
     not a recommendation: Adam's state is discarded before every gradient step (a fresh optimiser
     per mini-batch), so that each step is a first Adam step, lr * g / (|g| + eps) per weight.
-    false (every preset): one Adam optimiser for the whole run."""
+    Off (every preset): one Adam optimiser for the whole run."""
+
+    clip_observations: bool = False
+    """On: when the policy acts (the evaluation after each epoch, the saved
+    policy, every later use of it), each state feature is first clipped to the range [min, max]
+    it takes in the training dataset (its observations and next observations), so that the
+    network is never asked for values at states beyond the data, e.g. ages of information the
+    dataset never reached. Training is unchanged: every training input already lies in that
+    range. Not in the paper: an option against the stuck episodes of docs/experiments.md.
+    Off (every preset): the policy sees the raw state."""
 
     def __post_init__(self) -> None:
         if isinstance(self.hidden, list):
@@ -200,6 +209,8 @@ class LearnerConfig:
             raise ConfigError(
                 f"optimizer_reset_per_batch: {self.optimizer_reset_per_batch!r} is not a boolean; allowed: true, false"
             )
+        if not isinstance(self.clip_observations, bool):
+            raise ConfigError(f"clip_observations: {self.clip_observations!r} is not a boolean; allowed: true, false")
 
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)

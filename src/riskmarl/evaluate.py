@@ -54,6 +54,9 @@ TAIL_LEVELS = (0.05, 0.15, 0.25)
 #: The keys of :meth:`Rollout.tail_metrics` (``worse_than_data`` only when the dataset's worst
 #: episode return is given).
 TAIL_KEYS = ("return_cvar_05", "return_cvar_15", "return_cvar_25", "worse_than_data")
+#: The key of the share of stuck episodes (:func:`stuck_episodes`), in percent; in
+#: :meth:`Rollout.tail_metrics` when the rollout recorded the UAVs' cells.
+STUCK_KEY = "stuck_pct"
 
 #: Memory one rollout may take (its records, the environment and the actor's activations): 2 GiB.
 MAX_ROLLOUT_BYTES = 2 * 2**30
@@ -134,8 +137,12 @@ class Rollout:
         return self.test_reward.sum(axis=0)
 
     def tail_metrics(self, dataset_worst: float | None = None) -> dict[str, float]:
-        """The tail diagnostics of the episode returns (:func:`tail_metrics`)."""
-        return tail_metrics(self.episode_returns(), dataset_worst)
+        """The tail diagnostics of the episode returns (:func:`tail_metrics`), and, when the cells
+        were recorded, :data:`STUCK_KEY`: the percentage of stuck episodes (:func:`stuck_episodes`)."""
+        out = tail_metrics(self.episode_returns(), dataset_worst)
+        if self.positions is not None:
+            out[STUCK_KEY] = 100.0 * float(stuck_episodes(self.positions).mean())
+        return out
 
     def metrics(self) -> dict[str, float]:
         """The paper's metrics (see the module docstring), as plain floats."""
@@ -178,6 +185,24 @@ def tail_metrics(returns: np.ndarray, dataset_worst: float | None = None) -> dic
     if dataset_worst is not None:
         out["worse_than_data"] = float(np.sum(np.asarray(returns, dtype=np.float64) / RETURN_SCALE < dataset_worst))
     return out
+
+
+def stuck_episodes(positions: np.ndarray) -> np.ndarray:
+    """``positions [T + 1, E, I, 2]`` (a rollout's recorded cells, the start cell first) ->
+    ``[E]`` bool: the *stuck* episodes, those in which at least one UAV stays in one cell through
+    the whole second half of the episode (from step ``T // 2`` to the end).
+
+    A UAV that keeps pushing against the border of the grid stays in its cell too (moves are
+    clipped), so parking at the border counts. The behaviour policies of the paper's datasets
+    never do it (docs/experiments.md, "Stuck episodes"): it marks an offline policy that has left
+    the states its data covers."""
+    cells = np.asarray(positions)
+    if cells.ndim != 4 or cells.shape[-1] != 2 or cells.shape[0] < 2:
+        raise ConfigError(f"positions: shape {list(cells.shape)}; allowed: [T + 1, E, I, 2] with T >= 1")
+    steps = cells.shape[0] - 1
+    half = cells[steps // 2 :]  # [T - T // 2 + 1, E, I, 2]
+    still = np.all(half == half[-1:], axis=(0, 3))  # [E, I]: this UAV never left its cell
+    return np.asarray(still.any(axis=1))
 
 
 def visit_counts(positions: np.ndarray, grid_size: int) -> np.ndarray:
@@ -295,6 +320,7 @@ __all__ = [
     "MAX_ROLLOUT_BYTES",
     "METRIC_KEYS",
     "RETURN_SCALE",
+    "STUCK_KEY",
     "TAIL_KEYS",
     "TAIL_LEVELS",
     "TEST_SEED",
@@ -307,6 +333,7 @@ __all__ = [
     "max_test_episodes",
     "memory_text",
     "rollout",
+    "stuck_episodes",
     "tail_metrics",
     "torch_threads",
     "visit_counts",

@@ -54,7 +54,7 @@ from riskmarl.evaluate import TEST_SEED, GreedyActor, evaluate_policy, torch_thr
 from riskmarl.losses import LossTerms, offline_loss
 from riskmarl.nets import ImplicitQuantileMLP, NetSpec, make_net
 from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
-from riskmarl.policy import QPolicy
+from riskmarl.policy import ObsBox, QPolicy, observation_box
 from riskmarl.risk import head_weights, parse_risk, quantile_midpoints, weighted_greedy_actions
 from riskmarl.runfolder import (
     CHECKPOINT_FORMAT,
@@ -281,6 +281,9 @@ class OfflineLearner:
             self.next_weights = head_weights(self.measure, config.n_quantiles, config.risk_level)
         self.fractions = torch.Generator().manual_seed(int(seed))  # the implicit head's sampled fractions
         self.updates = 0
+        #: The range the acting policy clips states to (``clip_observations``; set by :func:`train`
+        #: from the dataset); None: the raw state.
+        self.obs_box: ObsBox | None = None
 
     @classmethod
     def for_env(cls, config: LearnerConfig, env_config: EnvConfig, seed: int = 0) -> OfflineLearner:
@@ -388,9 +391,10 @@ class OfflineLearner:
         return total / rows.numel()
 
     def actor(self) -> GreedyActor:
-        """A greedy actor with the current weights on the training measure (eq. (19) / (22))."""
+        """A greedy actor with the current weights on the training measure (eq. (19) / (22)),
+        clipping its input to :attr:`obs_box` when there is one (``clip_observations``)."""
         cfg = self.config
-        return GreedyActor(self.net, True, cfg.risk, cfg.risk_level, cfg.n_acting_fractions)
+        return GreedyActor(self.net, True, cfg.risk, cfg.risk_level, cfg.n_acting_fractions, self.obs_box)
 
     def policy(self, env_config: EnvConfig, meta: dict[str, Any] | None = None) -> QPolicy:
         return QPolicy(
@@ -400,6 +404,7 @@ class OfflineLearner:
             meta,
             risk=self.config.risk,
             n_acting_fractions=self.config.n_acting_fractions,
+            obs_box=self.obs_box,
         )
 
     def state_dict(self) -> dict[str, Any]:
@@ -411,6 +416,8 @@ class OfflineLearner:
         }
         if self.implicit:
             state["fractions_rng"] = self.fractions.get_state()
+        if self.obs_box is not None:
+            state["obs_box"] = [torch.as_tensor(v).clone() for v in self.obs_box]
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -420,6 +427,8 @@ class OfflineLearner:
         self.updates = int(state["updates"])
         if self.implicit:
             self.fractions.set_state(state["fractions_rng"])
+        box = state.get("obs_box")
+        self.obs_box = None if box is None else (box[0].numpy(), box[1].numpy())
 
 
 def _one_line(exc: BaseException) -> str:
@@ -438,7 +447,11 @@ def policy_from_checkpoint(path: str | os.PathLike[str]) -> QPolicy:
         raise CheckpointError(f"{path}: inconsistent checkpoint ({_one_line(exc)})") from None
     meta = {"algo": config.algo, "epoch": blob["epoch"], "seed": config.seed, "source": str(path)}
     c = config.learner
-    return QPolicy(net, env_config, c.risk_level, meta, risk=c.risk, n_acting_fractions=c.n_acting_fractions)
+    box = blob["learner"].get("obs_box")
+    obs_box = None if box is None else (box[0].numpy(), box[1].numpy())
+    return QPolicy(
+        net, env_config, c.risk_level, meta, risk=c.risk, n_acting_fractions=c.n_acting_fractions, obs_box=obs_box
+    )
 
 
 # ---------------------------------------------------------------------------------- training
@@ -467,6 +480,8 @@ def train(
 
     with torch_threads(config.threads):
         learner = OfflineLearner.for_env(config.learner, env_config, seed=config.seed)
+        if config.learner.clip_observations:
+            learner.obs_box = observation_box(dataset.observations, dataset.next_observations)
         shuffle = np.random.default_rng(config.seed)
         initial_loss = learner.mean_loss(data)  # the reference of the divergence warning
         checkpoint = folder.resume_point(config.to_dict(), sha, learner.spec.to_dict()) if existing else None
@@ -545,6 +560,8 @@ def _check_loss(loss: float, epoch: int, initial: float, warned: bool) -> bool:
 
 def _run_info(config: TrainConfig, sha: str, env_config: EnvConfig, learner: OfflineLearner, n: int) -> dict[str, Any]:
     """The content of ``config.json``."""
+    from riskmarl.data.registry import dataset_source  # the name and the resolved path of the dataset
+
     algo = get_algorithm(config.algo)
     return {
         "format": RUN_FORMAT,
@@ -552,6 +569,7 @@ def _run_info(config: TrainConfig, sha: str, env_config: EnvConfig, learner: Off
         "train": config.to_dict(),
         "algorithm": {"name": algo.name, "paper_name": algo.paper_name, "equations": algo.equations},
         "dataset_sha256": sha,
+        "dataset_source": dataset_source(config.dataset),
         "dataset_transitions": n,
         "env_config": env_config.to_dict(),
         "net": learner.spec.to_dict(),

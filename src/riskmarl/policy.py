@@ -5,10 +5,13 @@ A policy file is a ``torch.save`` dict with only tensors and plain values, so th
 
     {"format": "riskmarl-policy", "version": 1, "net": NetSpec.to_dict(),
      "risk_level": xi, "risk": "mean", "n_acting_fractions": 32,
+     "obs_box": None or {"low": [...], "high": [...]},
      "state_dict": {...}, "env_config": EnvConfig.to_dict(), "meta": {...}}
 
-(``risk`` and ``n_acting_fractions`` were added later; a file without them acts as before: on
-``mean``, or ``cvar:xi`` for a xi-scaled head.)
+(``risk``, ``n_acting_fractions`` and ``obs_box`` were added later; a file without them acts as
+before: on ``mean``, or ``cvar:xi`` for a xi-scaled head, on the raw state.) ``obs_box``: the
+per-feature range the policy clips its input state to before acting (the learner option
+``clip_observations``: the range of the training dataset); None: the raw state.
 
 The greedy action of agent i maximises a risk measure of its return distribution (:mod:`riskmarl.risk`).
 For the paper's fixed heads and their own measure this is the mean of the agent's N quantile values
@@ -41,6 +44,8 @@ POLICY_VERSION = 1
 DEFAULT_ACTING_FRACTIONS = 32
 
 Net = AgentMLP | ImplicitQuantileMLP
+#: ``(low, high)``: the per-feature range an actor clips its input state to (each ``[S]``).
+ObsBox = tuple[np.ndarray, np.ndarray]
 
 
 def default_risk(risk_level: float) -> str:
@@ -66,8 +71,9 @@ class GreedyActor:
     fractions. Both are linear in the output layer, so ``fold_quantiles=True`` (the default) folds
     the weights into it once and each step computes A outputs instead of A x N: the same function up
     to float rounding. An implicit head is always folded (``fold_quantiles=False`` computes the K
-    values and averages them, for checking). The weights are copied at construction: build a new
-    actor after the network changes.
+    values and averages them, for checking). ``obs_box`` (``(low, high)``, each ``[S]``): every
+    observation is clipped to it first (None: the raw state). The weights are copied at
+    construction: build a new actor after the network changes.
     """
 
     def __init__(
@@ -77,8 +83,10 @@ class GreedyActor:
         risk: str | RiskMeasure | None = None,
         risk_level: float = 1.0,
         n_acting_fractions: int = DEFAULT_ACTING_FRACTIONS,
+        obs_box: ObsBox | None = None,
     ) -> None:
         spec = net.spec
+        self._box = None if obs_box is None else check_obs_box(obs_box, spec.in_dim)
         self.net = net
         self.n_agents, self.n_actions = spec.n_agents, spec.n_actions
         self.fold_quantiles = fold_quantiles
@@ -123,16 +131,22 @@ class GreedyActor:
             return values.mean(dim=-1)
         return (values * self._weights).sum(dim=-1)
 
+    def _clip(self, obs: torch.Tensor) -> torch.Tensor:
+        if self._box is None:
+            return obs
+        return torch.clamp(obs, self._box[0], self._box[1])
+
     @torch.inference_mode()
     def scores(self, obs: torch.Tensor) -> torch.Tensor:
         """``obs [B, S] -> [B, I, A]``: each action's value of the measure."""
+        obs = self._clip(obs)
         if self.fold_quantiles:
             return self._forward(obs).permute(1, 0, 2)  # [B, I, A]
         return self._unfolded_scores(obs)  # [B, I, A]
 
     @torch.inference_mode()
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        obs_t = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
+        obs_t = self._clip(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32)))
         if self.fold_quantiles:  # [I, B, A] -> [B, I]
             # max().indices: the first maximal index, like argmax, and faster on CPU
             return self._forward(obs_t).max(dim=-1).indices.T.numpy().astype(np.int64)
@@ -146,6 +160,8 @@ class QPolicy:
 
     ``risk``: the measure it acts on (default :func:`default_risk`); :meth:`with_risk` gives the
     same model acting on another measure, checked against the head (deployment-time risk).
+    ``obs_box``: the ``(low, high)`` range every input state is clipped to before acting (the
+    learner option ``clip_observations``); None: the raw state.
     """
 
     def __init__(
@@ -156,6 +172,7 @@ class QPolicy:
         meta: dict[str, Any] | None = None,
         risk: str | RiskMeasure | None = None,
         n_acting_fractions: int = DEFAULT_ACTING_FRACTIONS,
+        obs_box: ObsBox | None = None,
     ) -> None:
         self.net = net.eval()
         self.env_config = env_config
@@ -163,6 +180,8 @@ class QPolicy:
         self.meta = dict(meta or {})
         self.measure = parse_risk(default_risk(risk_level) if risk is None else risk)
         self.n_acting_fractions = int(n_acting_fractions)
+        box = None if obs_box is None else check_obs_box(obs_box, net.spec.in_dim)
+        self.obs_box: ObsBox | None = None if box is None else (box[0].numpy(), box[1].numpy())
         check_risk_for(net, self.measure, risk_level)
         self._actor: GreedyActor | None = None
 
@@ -178,57 +197,116 @@ class QPolicy:
 
     def with_risk(self, risk: str | RiskMeasure) -> QPolicy:
         """The same network acting on ``risk``; a measure the head cannot represent raises ConfigError."""
-        return QPolicy(self.net, self.env_config, self.risk_level, self.meta, risk, self.n_acting_fractions)
+        return QPolicy(
+            self.net, self.env_config, self.risk_level, self.meta, risk, self.n_acting_fractions, self.obs_box
+        )
 
     def actor(self, fold_quantiles: bool = True) -> GreedyActor:
         """A batched greedy actor on this policy's measure (the measure folded into the output layer)."""
         if fold_quantiles and self._actor is not None:
             return self._actor
-        actor = GreedyActor(self.net, fold_quantiles, self.measure, self.risk_level, self.n_acting_fractions)
+        actor = GreedyActor(
+            self.net, fold_quantiles, self.measure, self.risk_level, self.n_acting_fractions, self.obs_box
+        )
         if fold_quantiles:
             self._actor = actor
         return actor
 
     def act(self, obs: np.ndarray) -> np.ndarray:
+        """Greedy joint actions: ``obs [B, state_dim]`` (float, the env's state, one row per
+        episode) -> ``[B, I]`` int64, agent i's action ``device * 5 + direction``
+        (:class:`riskmarl.envs.VectorUAVEnv` decodes it). Each agent maximises this policy's risk
+        measure (:attr:`risk`) of its value distribution; the state is first clipped to
+        :attr:`obs_box` when there is one. For a PettingZoo observation dict use
+        :class:`ParallelPolicy`."""
         return self.actor()(obs)
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        save_policy(path, self.net, self.env_config, self.risk_level, self.meta, self.risk, self.n_acting_fractions)
+        """Write the policy file atomically (:func:`riskmarl.io.atomic_torch_save`)."""
+        atomic_torch_save(policy_blob(self), path)
 
 
-def policy_blob(
-    net: Net,
-    env_config: EnvConfig,
-    risk_level: float = 1.0,
-    meta: dict[str, Any] | None = None,
-    risk: str | None = None,
-    n_acting_fractions: int = DEFAULT_ACTING_FRACTIONS,
-) -> dict[str, Any]:
+class ParallelPolicy:
+    """A :class:`QPolicy` for the PettingZoo ``ParallelEnv`` (:func:`riskmarl.envs.make`):
+    ``policy(observations) -> actions``, both dicts keyed by agent name.
+
+    Every agent of the UAV env observes the full state, so the joint action is computed once
+    from any agent's observation (they are equal; this is checked) and each agent receives its
+    own entry. Agents are matched to the policy's agent index by their position in
+    ``agents`` (default: ``uav_0 .. uav_{I-1}``, the env's ``possible_agents``)::
+
+        env = riskmarl.envs.make("paper-2uav")
+        policy = ParallelPolicy(load_policy("runs/ccqr/policy.pt"))
+        obs, infos = env.reset(seed=0)
+        while env.agents:
+            obs, rewards, terms, truncs, infos = env.step(policy(obs))
+    """
+
+    def __init__(self, policy: QPolicy, agents: list[str] | None = None) -> None:
+        n = policy.net.spec.n_agents
+        self.policy = policy
+        self.agents = list(agents) if agents is not None else [f"uav_{i}" for i in range(n)]
+        if len(self.agents) != n:
+            raise ConfigError(f"agents: {len(self.agents)} names for a policy of {n} agents; allowed: {n} names")
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, int]:
+        if not observations:
+            return {}
+        unknown = sorted(set(observations) - set(self.agents))
+        if unknown:
+            raise ConfigError(f"observations: unknown agents {unknown}; allowed: {self.agents}")
+        states = [np.asarray(o, dtype=np.float32) for o in observations.values()]
+        state = states[0]
+        if any(not np.array_equal(s, state) for s in states[1:]):
+            raise ConfigError(
+                "observations: the agents' observations differ; this policy expects the shared full state"
+            )
+        joint = self.policy.act(state[None, :])[0]  # [I]
+        return {agent: int(joint[self.agents.index(agent)]) for agent in observations}
+
+
+def check_obs_box(box: Any, state_dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(low, high)`` as two float32 tensors ``[state_dim]`` with ``low <= high``, or ConfigError."""
+    try:
+        low, high = (torch.as_tensor(np.asarray(v, dtype=np.float32)).reshape(-1) for v in box)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"obs_box: {str(exc)[:100]}; allowed: (low, high), each {state_dim} numbers") from None
+    if low.numel() != state_dim or high.numel() != state_dim:
+        raise ConfigError(f"obs_box: {low.numel()} and {high.numel()} bounds for a {state_dim}-dimensional state")
+    if not bool(torch.all(low <= high)) or not bool(torch.all(torch.isfinite(low) & torch.isfinite(high))):
+        raise ConfigError("obs_box: every low must be finite and at most its high")
+    return low, high
+
+
+def observation_box(observations: np.ndarray, next_observations: np.ndarray) -> ObsBox:
+    """The per-feature range ``(min, max)`` over a dataset's observations and next observations
+    (each ``[T, S]``): the box :class:`GreedyActor` clips to under ``clip_observations``."""
+    low = np.minimum(observations.min(axis=0), next_observations.min(axis=0)).astype(np.float32)
+    high = np.maximum(observations.max(axis=0), next_observations.max(axis=0)).astype(np.float32)
+    return low, high
+
+
+def policy_blob(policy: QPolicy) -> dict[str, Any]:
     """The dict a policy file holds (see the module docstring)."""
+    box = policy.obs_box
     return {
         "format": POLICY_FORMAT,
         "version": POLICY_VERSION,
-        "net": net.spec.to_dict(),
-        "risk_level": float(risk_level),
-        "risk": parse_risk(default_risk(risk_level) if risk is None else risk).spec,
-        "n_acting_fractions": int(n_acting_fractions),
-        "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()},
-        "env_config": env_config.to_dict(),
-        "meta": dict(meta or {}),
+        "net": policy.net.spec.to_dict(),
+        "risk_level": float(policy.risk_level),
+        "risk": policy.risk,
+        "n_acting_fractions": int(policy.n_acting_fractions),
+        "obs_box": None if box is None else {"low": box[0].tolist(), "high": box[1].tolist()},
+        "state_dict": {k: v.detach().cpu() for k, v in policy.net.state_dict().items()},
+        "env_config": policy.env_config.to_dict(),
+        "meta": dict(policy.meta),
     }
 
 
-def policy_bytes(
-    net: Net,
-    env_config: EnvConfig,
-    risk_level: float = 1.0,
-    meta: dict[str, Any] | None = None,
-    risk: str | None = None,
-    n_acting_fractions: int = DEFAULT_ACTING_FRACTIONS,
-) -> bytes:
+def policy_bytes(policy: QPolicy) -> bytes:
     """The bytes of a policy file, serialised in memory (for a writer that places them itself)."""
     buf = io.BytesIO()
-    torch.save(policy_blob(net, env_config, risk_level, meta, risk, n_acting_fractions), buf)
+    torch.save(policy_blob(policy), buf)
     return buf.getvalue()
 
 
@@ -240,9 +318,10 @@ def save_policy(
     meta: dict[str, Any] | None = None,
     risk: str | None = None,
     n_acting_fractions: int = DEFAULT_ACTING_FRACTIONS,
+    obs_box: ObsBox | None = None,
 ) -> None:
-    """Write a policy file atomically (:func:`riskmarl.io.atomic_torch_save`)."""
-    atomic_torch_save(policy_blob(net, env_config, risk_level, meta, risk, n_acting_fractions), path)
+    """Write a policy file of ``net`` atomically (``QPolicy(...).save(path)``)."""
+    QPolicy(net, env_config, risk_level, meta, risk, n_acting_fractions, obs_box).save(path)
 
 
 def _load_weights_only(path: Path, what: str) -> Any:
@@ -283,6 +362,12 @@ def load_tagged(path: str | os.PathLike[str], fmt: str, version: int, what: str)
     return blob
 
 
+def _stored_box(stored: Any) -> ObsBox | None:
+    if stored is None:
+        return None
+    return np.asarray(stored["low"], dtype=np.float32), np.asarray(stored["high"], dtype=np.float32)
+
+
 def load_policy(path: str | os.PathLike[str]) -> QPolicy:
     """Load a policy file (``weights_only=True``, no fallback); a foreign file raises CheckpointError."""
     blob = load_tagged(path, POLICY_FORMAT, POLICY_VERSION, "policy file")
@@ -297,6 +382,7 @@ def load_policy(path: str | os.PathLike[str]) -> QPolicy:
             blob.get("meta"),
             blob.get("risk"),
             int(blob.get("n_acting_fractions", DEFAULT_ACTING_FRACTIONS)),
+            _stored_box(blob.get("obs_box")),
         )
     except (KeyError, TypeError, RuntimeError, ValueError, ConfigError) as exc:
         raise CheckpointError(f"{path}: inconsistent policy file ({type(exc).__name__}: {str(exc)[:160]})") from None

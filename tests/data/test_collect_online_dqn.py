@@ -179,3 +179,44 @@ def test_online_dqn_learns(tmp_path: Path) -> None:
     learned = float(np.mean(returns[-20:]))
     baseline = float(random_returns.mean())
     assert learned > baseline + 0.1, (learned, baseline)
+
+
+def test_published_procedure_warmup_schedule_and_updates(monkeypatch: pytest.MonkeyPatch) -> None:
+    """As the published collector: the warm-up's random steps fill the replay but are not logged
+    and do not advance epsilon; epsilon(k) is asked at every run step k from 0; every agent
+    learns at every run step except the one that ends an episode (99 of 100 per episode)."""
+    env = resolve("paper-2uav", episode_length=10)
+    asked: list[int] = []
+    real_epsilon = OnlineDQNConfig.epsilon
+    monkeypatch.setattr(OnlineDQNConfig, "epsilon", lambda self, step: asked.append(step) or real_epsilon(self, step))
+    updates = {"n": 0, "window": []}
+    real_update = OnlineDQN.update
+
+    def counting_update(self: OnlineDQN, obs: torch.Tensor, *rest: torch.Tensor) -> torch.Tensor:
+        updates["n"] += 1
+        return real_update(self, obs, *rest)
+
+    monkeypatch.setattr(OnlineDQN, "update", counting_update)
+    log, _ = run_online_dqn(env, OnlineDQNConfig(learning_starts=35, batch_size=8, hidden=(8,)), 4, 2)
+    assert asked == list(range(40))  # 4 episodes x 10 steps, the warm-up not counted
+    assert updates["n"] == 4 * 9  # no update on each episode's last step
+    assert log.observations.shape[0] == 40  # the warm-up is not logged
+    # every logged episode starts from a reset: all ages of information are 1
+    starts = log.observations[::10, 2 * env.n_uavs :]
+    assert np.all(starts == 1.0)
+    assert log.terminals[9::10].all() and not log.terminals[np.arange(40) % 10 != 9].any()
+
+
+def test_no_warmup_learns_once_a_batch_is_there(monkeypatch: pytest.MonkeyPatch) -> None:
+    env = resolve("paper-2uav", episode_length=10)
+    count = {"n": 0}
+    real_update = OnlineDQN.update
+
+    def counting_update(self: OnlineDQN, *b: torch.Tensor) -> torch.Tensor:
+        count["n"] += 1
+        return real_update(self, *b)
+
+    monkeypatch.setattr(OnlineDQN, "update", counting_update)
+    run_online_dqn(env, OnlineDQNConfig(learning_starts=0, batch_size=8, hidden=(8,)), 2, 0)
+    # rows 7 .. 19 have a full batch; rows 9 and 19 end episodes
+    assert count["n"] == len([r for r in range(7, 20) if r % 10 != 9])

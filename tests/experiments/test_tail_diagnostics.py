@@ -25,7 +25,7 @@ from riskmarl.experiments.plots import VisitPanel, risk_outline, visits_figure
 from riskmarl.experiments.registry import EXPERIMENT_DEFS, resolve_profile
 from riskmarl.experiments.render import Context, CsvArtifact, FigureArtifact, tail_section
 from riskmarl.experiments.spec import CellSpec
-from riskmarl.experiments.tails import TAIL_CVAR_KEYS, WORSE_KEY, read_tail, share_in, visit_share
+from riskmarl.experiments.tails import STUCK_KEY, TAIL_CVAR_KEYS, WORSE_KEY, read_tail, share_in, visit_share
 from riskmarl.io import read_metrics_csv
 
 torch.set_num_threads(1)
@@ -82,13 +82,18 @@ def test_heatmap_draws_the_visit_share_of_each_cell() -> None:
 
 
 # ------------------------------------------------------------------ report from fake folders
-def write_fake_tail(run_dir: Path, returns: list[float], cvar: float, worse: float, worst: float, g: int) -> None:
+def write_fake_tail(
+    run_dir: Path, returns: list[float], cvar: float, worse: float, worst: float, g: int, stuck: float | None = None
+) -> None:
     """A tail evaluation with known content: CVaR metrics all ``cvar``, one visit per return in
-    cell (len(returns) - 1, 0)."""
+    cell (len(returns) - 1, 0); ``stuck`` percent of stuck episodes (None: a file written before
+    they were counted)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     counts = np.zeros((g, g), dtype=np.int64)
     counts[len(returns) - 1, 0] = len(returns)
     metrics = {**dict.fromkeys(TAIL_CVAR_KEYS, cvar), WORSE_KEY: worse}
+    if stuck is not None:
+        metrics[STUCK_KEY] = stuck
     cell_module.write_tail(run_dir, np.array(returns), counts, metrics, worst, eval_seed=7)
 
 
@@ -101,15 +106,15 @@ def fake_context(tmp_path: Path) -> Context:
     g = resolve("paper-2uav").grid_size
     rows = []
     known = {
-        ("ma-ciqr", 0): ([-1000.0, -2000.0, -3000.0, -4000.0], -2.0, 1.0),
-        ("ma-ciqr", 1): ([-1500.0, -2500.0, -3500.0, -4500.0], -3.0, 2.0),
-        ("ma-ciqr-cvar", 0): ([-1100.0, -1200.0, -1300.0, -1400.0], -1.4, 0.0),
+        ("ma-ciqr", 0): ([-1000.0, -2000.0, -3000.0, -4000.0], -2.0, 1.0, 25.0),
+        ("ma-ciqr", 1): ([-1500.0, -2500.0, -3500.0, -4500.0], -3.0, 2.0, 75.0),
+        ("ma-ciqr-cvar", 0): ([-1100.0, -1200.0, -1300.0, -1400.0], -1.4, 0.0, None),
     }
     for cell in cells:
         run_dir = tmp_path / "runs" / cell.name
         if (cell.algo, cell.seed) in known:
-            returns, cvar, worse = known[(cell.algo, cell.seed)]
-            write_fake_tail(run_dir, returns, cvar, worse, worst=-1.45, g=g)
+            returns, cvar, worse, stuck = known[(cell.algo, cell.seed)]
+            write_fake_tail(run_dir, returns, cvar, worse, worst=-1.45, g=g, stuck=stuck)
             rows.append({"name": cell.name, "status": "done", "error": ""})
         else:
             rows.append({"name": cell.name, "status": "failed", "error": "RuntimeError: planned"})
@@ -134,8 +139,10 @@ def test_tail_table_ecdf_and_heatmap_from_known_tail_files(tmp_path: Path) -> No
     assert cvar["return_cvar_05_mean"] == -1.4 and math.isnan(cvar["return_cvar_05_ci_low"])
 
     (table,) = [b for b in blocks if isinstance(b, rp.Table)]
-    assert table.rows[0] == ["MA-CIQR", *["-2.5000 ± 0.5000"] * 3, "1.5 ± 0.5 of 4", "-1.4500", "2"]
-    assert table.rows[1] == ["MA-CIQR-CVaR", *["-1.4000 (n=1)"] * 3, "0.0 (n=1) of 4", "-1.4500", "1"]
+    # stuck episodes: seeds 25 % and 75 %; MA-CIQR-CVaR's file predates the count: n/a, not 0
+    assert table.rows[0] == ["MA-CIQR", *["-2.5000 ± 0.5000"] * 3, "1.5 ± 0.5 of 4", "50.0 ± 25.0", "-1.4500", "2"]
+    assert table.rows[1] == ["MA-CIQR-CVaR", *["-1.4000 (n=1)"] * 3, "0.0 (n=1) of 4", "n/a", "-1.4500", "1"]
+    assert ciqr["stuck_pct_mean"] == 50.0 and math.isnan(cvar["stuck_pct_mean"])
     # The failed cell is named with its error, not fatal.
     text = rp.to_markdown(blocks)
     assert "algo=ma-ciqr-cvar" in text and "the cell failed (RuntimeError: planned)" in text
@@ -198,6 +205,7 @@ def test_cells_write_tail_and_a_finished_cell_gets_it_on_resume(tmp_path: Path) 
         assert info["dataset_worst"] == pytest.approx(worst)
         assert info["worse_than_data"] == float(np.sum(record.episode_returns / 1000 < worst))
         assert set(TAIL_KEYS) <= set(info)
+        assert 0.0 <= info[STUCK_KEY] <= 100.0  # recorded with the UAVs' cells
         assert cell_module.is_complete(tmp_path, cell)
 
     run_dir = tmp_path / "runs" / train.name

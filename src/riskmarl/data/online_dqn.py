@@ -52,6 +52,11 @@ from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
 from riskmarl.risk import quantile_midpoints
 from riskmarl.validation import check_int, check_number
 
+#: The version of the collection procedure (:func:`run_online_dqn`), part of the sweep's dataset
+#: cache keys so that a cache never serves data of an earlier procedure. 2: the published
+#: collector's order (a warm-up in the replay only; no gradient step on an episode's last step).
+PROCEDURE_VERSION = 2
+
 
 @dataclass(frozen=True)
 class OnlineDQNConfig:
@@ -76,7 +81,8 @@ class OnlineDQNConfig:
     """Replay capacity: the last buffer_size transitions are sampled from."""
 
     learning_starts: int = 500
-    """Environment steps with uniform random actions and no learning at the start."""
+    """Warm-up steps of uniform random actions before the run, into the replay buffer only (as
+    the published collector's ``collect_random``): not in the logged experience."""
 
     epsilon_start: float = 1.0
     """Exploration rate at step 0 (linear schedule)."""
@@ -132,6 +138,18 @@ class Experience:
     terminals: np.ndarray  # [T] bool
     truncations: np.ndarray  # [T] bool
     infos: dict[str, np.ndarray]  # in_risk_region, risk_event [T, I] bool; the rest [T] float32
+
+    def rows(self, index: slice) -> Experience:
+        """The transitions at ``index`` (views of these arrays)."""
+        return Experience(
+            self.observations[index],
+            self.actions[index],
+            self.rewards[index],
+            self.next_observations[index],
+            self.terminals[index],
+            self.truncations[index],
+            {name: column[index] for name, column in self.infos.items()},
+        )
 
     @classmethod
     def empty(cls, env_config: EnvConfig, n_rows: int) -> Experience:
@@ -278,42 +296,63 @@ def run_online_dqn(
 
 
 def _train(agents: OnlineDQN, episodes: int, seed: int, on_episode: Callable[[int, float], None] | None) -> Experience:
-    """The hot loop: act epsilon-greedily, log the transition, one gradient step for every agent."""
+    """The hot loop, in the published collector's order.
+
+    1. **Warm-up**: ``learning_starts`` steps of uniform random joint actions from a first reset,
+       into the replay buffer only: they are not part of the run's experience (the log, which
+       datasets are cut from) and count for neither the episodes nor epsilon's schedule.
+    2. **The run**: ``episodes`` episodes, each from a fresh reset. At step ``k`` of the run
+       (0-based) every agent acts epsilon-greedily with ``epsilon(k)`` (1 at step 0), the
+       transition is logged and added to the replay, and every agent takes one gradient step on a
+       minibatch of the last ``buffer_size`` replay transitions, except at the step that ends an
+       episode (the published code learns only while its episode is not done).
+    """
     env_config, config = agents.env_config, agents.config
+    warm = config.learning_starts
     n_steps = episodes * env_config.episode_length
-    log = Experience.empty(env_config, n_steps)
+    replay = Experience.empty(env_config, warm + n_steps)  # rows [0, warm): the warm-up
     env = VectorUAVEnv(env_config, num_envs=1)
     rng = np.random.default_rng(seed)
     n_agents, n_actions, batch_size = env_config.n_uavs, env_config.n_actions, config.batch_size
-    first_update = max(config.learning_starts, batch_size)
-    dones = np.zeros(n_steps, np.float32)  # [T] 1 = termination, for the TD targets
-    # Torch views of the log (same memory, filled as the run goes) and the minibatch, gathered
+    dones = np.zeros(warm + n_steps, np.float32)  # [rows] 1 = termination, for the TD targets
+    # Torch views of the replay (same memory, filled as the run goes) and the minibatch, gathered
     # into preallocated tensors at every step.
-    sources = [torch.from_numpy(a) for a in (log.observations, log.actions, log.rewards, log.next_observations, dones)]
+    arrays = (replay.observations, replay.actions, replay.rewards, replay.next_observations, dones)
+    sources = [torch.from_numpy(a) for a in arrays]
     batch = [torch.empty((batch_size, *src.shape[1:]), dtype=src.dtype) for src in sources]
     obs, _ = env.reset(seed=seed)  # [1, S]
-    episode_return = 0.0
-    episode = 0
-    for t in range(n_steps):
-        # -- act: epsilon-greedy, each agent exploring on its own draw --------------------------
-        epsilon = 1.0 if t < config.learning_starts else config.epsilon(t)
-        explore = rng.random(n_agents) < epsilon  # [I]
-        random_actions = rng.integers(0, n_actions, n_agents)  # [I]
-        actions = random_actions if explore.all() else np.where(explore, random_actions, agents.greedy(obs)[0])
-        next_obs, reward, term, trunc, info = env.step(actions[None, :])
-        log.record(slice(t, t + 1), obs, actions[None, :], reward, term, trunc, info)
-        dones[t] = 1.0 if term[0] else 0.0
+    for row in range(warm):  # -- warm-up: random actions, replay only (the env auto-resets) ------
+        actions = rng.integers(0, n_actions, (1, n_agents))
+        next_obs, reward, term, trunc, info = env.step(actions)
+        replay.record(slice(row, row + 1), obs, actions, reward, term, trunc, info)
+        dones[row] = 1.0 if term[0] else 0.0
         obs = next_obs
-        episode_return += float(info["test_reward"][0])
-        # -- learn: one gradient step for every agent, on the last buffer_size transitions ------
-        if t + 1 >= first_update:
-            idx = torch.from_numpy(rng.integers(max(0, t + 1 - config.buffer_size), t + 1, batch_size))  # [B]
-            for src, out in zip(sources, batch, strict=True):
-                torch.index_select(src, 0, idx, out=out)
-            agents.update(*batch)
-        if term[0] or trunc[0]:
-            if on_episode is not None:
-                on_episode(episode, episode_return)
-            episode += 1
-            episode_return = 0.0
-    return log
+    episode_return = 0.0
+    for episode in range(episodes):
+        if warm or episode:  # each episode of the run starts from a reset (the first one: above)
+            obs, _ = env.reset()
+        for step in range(env_config.episode_length):
+            k = episode * env_config.episode_length + step  # the run's step
+            row = warm + k
+            # -- act: epsilon-greedy, each agent exploring on its own draw -------------------------
+            explore = rng.random(n_agents) < config.epsilon(k)  # [I]
+            random_actions = rng.integers(0, n_actions, n_agents)  # [I]
+            actions = random_actions if explore.all() else np.where(explore, random_actions, agents.greedy(obs)[0])
+            next_obs, reward, term, trunc, info = env.step(actions[None, :])
+            replay.record(slice(row, row + 1), obs, actions[None, :], reward, term, trunc, info)
+            dones[row] = 1.0 if term[0] else 0.0
+            obs = next_obs
+            episode_return += float(info["test_reward"][0])
+            ended = bool(term[0] or trunc[0])
+            # -- learn: one gradient step for every agent, on the last buffer_size transitions ----
+            if not ended and row + 1 >= batch_size:
+                idx = torch.from_numpy(rng.integers(max(0, row + 1 - config.buffer_size), row + 1, batch_size))  # [B]
+                for src, out in zip(sources, batch, strict=True):
+                    torch.index_select(src, 0, idx, out=out)
+                agents.update(*batch)
+            if ended:
+                break
+        if on_episode is not None:
+            on_episode(episode, episode_return)
+        episode_return = 0.0
+    return replay.rows(slice(warm, warm + n_steps))

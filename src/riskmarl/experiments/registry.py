@@ -25,7 +25,7 @@ The algorithm groups come from the presets' config fields (:mod:`riskmarl.experi
 | fig8 | paper-3uav | lambda / 2.5, lambda swept | 6 % | MA-CIQL/CCQL, MA-CIQR/CCQR, MA-CIQR-CVaR/CCQR-CVaR |
 | table3 | paper-3uav | lambda / 2.5 = 200 | 6 % | MA-DCQN, MA-QR-DCQN, MA-CCQL, MA-CCQR, MA-CCQR-CVaR + online MA-DQN |
 | frontier | paper-2uav | 300 | 16 % | MA-CCQR-IQN, MA-CCQR on several risk measures; MA-CCQR-CVaR as reference |
-| ablation | paper-3uav and paper-2uav | 200 and 300 | 6 % and 16 % | MA-CCQR, MA-CCQR-CVaR, five learner variants |
+| ablation | paper-3uav and paper-2uav | 200 and 300 | 6 % and 16 % | MA-CCQR, MA-CCQR-CVaR, six learner variants |
 
 ``frontier`` is not an experiment of the paper: one trained model acting on several risk measures
 (deployment-time risk); its renderer (:mod:`riskmarl.experiments.render_frontier`) runs the
@@ -74,7 +74,8 @@ FRONTIER_EPISODES_FACTOR = 10
 #: The label of the variant without learner overrides (the paper's equations).
 PAPER_VARIANT = "paper"
 #: The variants of the ablation: a label and the learner overrides (published-code ablation switches
-#: of :class:`riskmarl.algos.LearnerConfig`): the paper's equations, each switch on its own, all three.
+#: of :class:`riskmarl.algos.LearnerConfig`): the paper's equations, each switch on its own, all
+#: three; then riskmarl's own options measured beside them (:data:`ABLATION_OPTIONS`).
 ABLATION_VARIANTS: tuple[tuple[str, dict[str, Any]], ...] = (
     (PAPER_VARIANT, {}),
     ("quantile-loss", {"quantile_loss": "published-code"}),
@@ -84,7 +85,11 @@ ABLATION_VARIANTS: tuple[tuple[str, dict[str, Any]], ...] = (
         "all-three",
         {"quantile_loss": "published-code", "central_reward": "per-agent", "optimizer_reset_per_batch": True},
     ),
+    ("clip-observations", {"clip_observations": True}),
 )
+#: The ablation variants that are riskmarl options, not published-code switches (the paper's
+#: equations with ``clip_observations``, the remedy for stuck episodes, docs/experiments.md).
+ABLATION_OPTIONS: frozenset[str] = frozenset({"clip-observations"})
 #: The algorithms of the ablation (centralised quantile learners: every switch applies to them).
 ABLATION_ALGOS = ("ma-ccqr", "ma-ccqr-cvar")
 
@@ -384,6 +389,7 @@ def experiment_cells(names: Sequence[str], profile: Profile, seeds: int) -> list
 
 __all__ = [
     "ABLATION_ALGOS",
+    "ABLATION_OPTIONS",
     "ABLATION_VARIANTS",
     "EXPERIMENTS",
     "EXPERIMENT_DEFS",

@@ -6,11 +6,15 @@ MA-CCQR and MA-CCQR-CVaR on Table III's setting (3 UAVs, 6 %, P_risk = 200) and 
 (:data:`~riskmarl.experiments.registry.ABLATION_VARIANTS`): the paper's equations, each
 published-code ablation switch of :class:`riskmarl.algos.LearnerConfig` on its own
 (``quantile_loss=published-code``, ``central_reward=per-agent``, ``optimizer_reset_per_batch=true``)
-and all three together. The paper-equations cells are Table III's (and the frontier's) cells.
+and all three together, and beside them riskmarl's option ``clip_observations`` (the remedy for
+stuck episodes, :data:`~riskmarl.experiments.registry.ABLATION_OPTIONS`: not a published-code
+switch, so never "the largest single factor"). The paper-equations cells are Table III's (and the
+frontier's) cells.
 
 The renderer, like the others, reads the finished cells only. It writes ``ablation/ablation.csv``
 (one row per setting x algorithm x variant: mean and 95 % bootstrap interval over seeds of the
-average return, the CVaR_0.15 return and the violations, and n), the figure ``ablation/ablation``
+average return, the CVaR_0.15 return, the violations and the stuck episodes of the cell's tail
+evaluation, and n), the figure ``ablation/ablation``
 (per setting a row, per metric a panel, the variants as grouped points with interval bars), a
 Markdown table, and the effects (:func:`ablation_effects`): each variant's difference of means from
 the paper-equations variant with a bootstrap interval over seeds
@@ -33,7 +37,7 @@ from riskmarl.experiments import report as rp
 from riskmarl.experiments.aggregate import Estimate, estimate
 from riskmarl.experiments.groups import paper_name
 from riskmarl.experiments.plots import style_of
-from riskmarl.experiments.registry import PAPER_VARIANT, Setting
+from riskmarl.experiments.registry import ABLATION_OPTIONS, PAPER_VARIANT, Setting
 from riskmarl.experiments.render import (
     RENDERERS,
     Artifact,
@@ -44,8 +48,10 @@ from riskmarl.experiments.render import (
     _at,
     _figure,
     _setting_title,
+    run_dir_of,
     tail_section,
 )
+from riskmarl.experiments.tails import STUCK_KEY, read_tail
 from riskmarl.frontier import difference_of_means
 
 #: The metrics of the ablation: key, label, digits, unit of a difference.
@@ -53,23 +59,30 @@ ABLATION_METRICS: tuple[tuple[str, str, int, str], ...] = (
     ("return_avg", "average return", 4, ""),
     ("return_cvar", "CVaR_0.15 return", 4, ""),
     ("violations_pct", "violations %", 2, " pp"),
+    (STUCK_KEY, "stuck episodes %", 1, " pp"),
 )
 Variants = Sequence[tuple[str, Mapping[str, Any]]]
 
 
 def describe(label: str, overrides: Mapping[str, Any]) -> str:
-    """``quantile-loss (quantile_loss=published-code)``; the paper variant as ``paper (no switch)``."""
+    """``quantile-loss (quantile_loss=published-code)``; the paper variant as ``paper (no switch)``;
+    an option as ``clip-observations (clip_observations=true; a riskmarl option, not a switch)``."""
     if not overrides:
         return f"{label} (no switch)"
     text = ", ".join(f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in overrides.items())
+    if label in ABLATION_OPTIONS:
+        text += "; a riskmarl option, not a published-code switch"
     return f"{label} ({text})"
 
 
 def ablation_rows(ctx: Context) -> list[dict[str, Any]]:
-    """One row per cell: its variant label, algorithm, setting, seed, status and final metrics."""
+    """One row per cell: its variant label, algorithm, setting, seed, status and final metrics, and
+    the stuck episodes (percent) of its tail evaluation (NaN when it has none)."""
     out = []
     for cell, row in zip(ctx.cells, ctx.rows, strict=True):
-        out.append({**row, "variant": ctx.exp.variant_of(cell), "algo": cell.algo})
+        tail = read_tail(run_dir_of(ctx.out, cell)) if row.get("status") == "done" else None
+        stuck = tail.metrics[STUCK_KEY] if tail is not None else math.nan
+        out.append({**row, "variant": ctx.exp.variant_of(cell), "algo": cell.algo, STUCK_KEY: stuck})
     return out
 
 
@@ -167,12 +180,12 @@ def ablation_effects(
                     ours = values(rows, algo, s, label, metric)
                     if not ours:
                         parts.append(f"{label}: cannot be assessed (no finished run)")
-                        if len(overrides) == 1:
+                        if len(overrides) == 1 and label not in ABLATION_OPTIONS:
                             missing.append(label)
                         continue
                     d = difference_of_means(ours, base)
                     parts.append(f"{label} {_effect(d, digits, unit, mean_base)}")
-                    if len(overrides) == 1:
+                    if len(overrides) == 1 and label not in ABLATION_OPTIONS:
                         singles.append((label, d))
                 if missing or not singles:
                     verdict = f"the largest single factor **cannot be assessed** (no runs of {', '.join(missing)})"
@@ -245,7 +258,16 @@ def ablation_figure(
     return fig
 
 
-TABLE_COLUMNS = ("setting", "algorithm", "variant", "average return", "CVaR_0.15 return", "violations %", "n")
+TABLE_COLUMNS = (
+    "setting",
+    "algorithm",
+    "variant",
+    "average return",
+    "CVaR_0.15 return",
+    "violations %",
+    "stuck episodes %",
+    "n",
+)
 
 
 def render_ablation(ctx: Context) -> Rendered:

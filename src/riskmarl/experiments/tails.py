@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from riskmarl.evaluate import RETURN_SCALE, TAIL_KEYS
+from riskmarl.evaluate import RETURN_SCALE, STUCK_KEY, TAIL_KEYS
 from riskmarl.experiments.aggregate import Estimate, estimate
 from riskmarl.experiments.cell import TAIL_ARRAYS_FILE, TAIL_FILE
 
@@ -35,6 +35,7 @@ TAIL_LABELS = {
     "return_cvar_15": "CVaR_0.15 return",
     "return_cvar_25": "CVaR_0.25 return",
     WORSE_KEY: "episodes worse than the dataset's worst",
+    STUCK_KEY: "stuck episodes (%)",
 }
 
 
@@ -45,7 +46,8 @@ class TailRecord:
     name: str
     """The cell's name (its run folder)."""
     metrics: dict[str, float]
-    """:data:`TAIL_CVAR_KEYS` (returns / 1000) and :data:`WORSE_KEY` (NaN without a dataset worst)."""
+    """:data:`TAIL_CVAR_KEYS` (returns / 1000), :data:`WORSE_KEY` (NaN without a dataset worst) and
+    :data:`STUCK_KEY` (percent; NaN in a tail evaluation written before it was recorded)."""
     dataset_worst: float | None
     """Return / 1000 of the worst complete episode of the cell's dataset (None: none complete)."""
     episode_returns: np.ndarray
@@ -70,7 +72,8 @@ def read_tail(run_dir: Path, name: str = "") -> TailRecord | None:
             returns = np.asarray(data["episode_returns"], dtype=np.float64)
             visits = np.asarray(data["visit_counts"], dtype=np.int64)
         metrics = {key: float(info[key]) for key in TAIL_CVAR_KEYS}
-        metrics[WORSE_KEY] = float(info[WORSE_KEY]) if info.get(WORSE_KEY) is not None else math.nan
+        for key in (WORSE_KEY, STUCK_KEY):
+            metrics[key] = float(info[key]) if info.get(key) is not None else math.nan
         worst = None if info.get("dataset_worst") is None else float(info["dataset_worst"])
     except (OSError, ValueError, KeyError, TypeError):
         return None
@@ -140,7 +143,7 @@ def tail_csv_row(group: TailGroup) -> dict[str, Any]:
     """The CSV columns of one group: ``n``, per metric ``<key>_mean / _ci_low / _ci_high``, the test
     episodes per seed, the dataset's worst return and how many cells have no tail evaluation."""
     row: dict[str, Any] = {"n": group.n}
-    for key in (*TAIL_CVAR_KEYS, WORSE_KEY):
+    for key in (*TAIL_CVAR_KEYS, WORSE_KEY, STUCK_KEY):
         est = group.estimate(key)
         row.update({f"{key}_mean": est.mean, f"{key}_ci_low": est.low, f"{key}_ci_high": est.high})
     episodes = group.episodes()
@@ -153,6 +156,7 @@ def tail_csv_row(group: TailGroup) -> dict[str, Any]:
 
 __all__ = [
     "RETURN_SCALE",
+    "STUCK_KEY",
     "TAIL_CVAR_KEYS",
     "TAIL_LABELS",
     "WORSE_KEY",
