@@ -6,20 +6,29 @@ import argparse
 import os
 from typing import Any
 
+from riskmarl.cli.common import SCENARIO_HELP, add_config_file, add_scenario_arguments
+from riskmarl.configs import overrides_from_args
+from riskmarl.envs import EnvConfig
 from riskmarl.errors import ConfigError
 
 HELP = """\
 Each cell (one algorithm, one combination of the --set values, one training seed) is a run folder
-DIR/runs/algo=A__KEY=V...__seed=S. Datasets are collected once per distinct (scenario, collection
-parameters, data seed) into DIR/datasets/. Run the same command again after a failure or an
-interruption: finished cells are skipped, unfinished ones resume from their last checkpoint, and
-DIR/cells.csv gets one row per cell. The exit status is 1 if a cell failed (its error is in
-DIR/runs/<cell>/error.txt).
+DIR/runs/algo=A__KEY=V...__seed=S. Datasets are cached in DIR/datasets/: the online DQN runs once
+per distinct (scenario, behaviour, episodes, data seed), and every fraction / start is cut from
+that run. The progress bar shows each collection's episodes and, once a cell has finished, the
+time left. Run the same command again after a failure or an interruption: finished cells are
+skipped, unfinished ones resume from their last checkpoint, and DIR/cells.csv gets one row per cell.
+The exit status is 1 if a cell failed (its error is in DIR/runs/<cell>/error.txt).
 
 --set keys: fields of the scenario (EnvConfig, e.g. power_weight, risk_penalty, n_uavs), dataset
 parameters (fraction, start, episodes, behaviour, data_seed) or learner fields (e.g. epochs,
 eval_episodes, lr, cql_alpha, n_quantiles). The training seed varies per cell (--seeds); the dataset
 seed data_seed (default 0) is separate, so several seeds train on one dataset, as in the paper.
+The environment flags (e.g. --risk-penalty 300) fix a field for every cell instead; --scenario
+takes a preset or a scenario file FILE.toml (whose fields are fixed for every cell too).
+
+--config FILE.toml reads these settings from a file (tables [sweep], [scenario], [train]; flags
+override it; docs/config-files.md); --config DIR/sweep.json repeats the sweep recorded in DIR.
 
 example:
   riskmarl sweep --algos ma-ccqr,ma-ccqr-cvar --seeds 0-4 --set power_weight=100,500,1000 \\
@@ -51,9 +60,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="a swept parameter and its values (repeatable; JSON values separated by ';')",
     )
     p.add_argument("--out", required=True, help="sweep folder (created; reused to resume)")
-    p.add_argument(
-        "--scenario", default="paper-2uav", help="scenario preset the --set env fields apply to (default paper-2uav)"
-    )
     p.add_argument("--epochs", type=int, default=None, help="epochs per cell (default: the learner's, 150)")
     p.add_argument(
         "--eval-episodes", type=int, default=None, help="test episodes after every epoch (default: the learner's, 100)"
@@ -61,7 +67,22 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add_backend_arguments(p)
     p.add_argument("--summary", action="store_true", help="also aggregate across seeds (as `riskmarl summarize DIR`)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_scenario_arguments(
+        p,
+        f"the scenario the --set env fields apply to: {SCENARIO_HELP}",
+        "environment overrides, fixed for every cell (fields of EnvConfig; default: the --scenario preset's value, "
+        "shown: paper-2uav's)",
+    )
     p.set_defaults(func=run)
+    add_config_file(
+        p,
+        "sweep",
+        {
+            "sweep": ("algos", "seeds", "set", "out", "backend", "workers", "address", "summary"),
+            "scenario": (EnvConfig,),
+            "train": ("epochs", "eval_episodes"),
+        },
+    )
 
 
 def add_backend_arguments(p: argparse.ArgumentParser) -> None:
@@ -83,7 +104,6 @@ def add_backend_arguments(p: argparse.ArgumentParser) -> None:
 
 def build_cells(args: argparse.Namespace) -> list[Any]:
     from riskmarl.algos import get_algorithm
-    from riskmarl.envs import get_preset
     from riskmarl.experiments.cell import learner_classes
     from riskmarl.experiments.spec import BEHAVIOUR_ALGO, expand_grid, parse_seeds, parse_set_values, split_set
     from riskmarl.validation import check_int
@@ -92,7 +112,7 @@ def build_cells(args: argparse.Namespace) -> list[Any]:
     if not algos:
         raise ConfigError(f"--algos: {args.algos!r} names no algorithm; allowed: comma-separated presets")
     algos = [a if a == BEHAVIOUR_ALGO else get_algorithm(a).name for a in algos]
-    get_preset(args.scenario)
+    scenario, fixed_env = sweep_scenario(args)
     classes = learner_classes()
     grid = []
     for text in args.sets:
@@ -106,17 +126,46 @@ def build_cells(args: argparse.Namespace) -> list[Any]:
             if any(field == name for _, field, _ in grid):
                 raise ConfigError(f"--{flag.replace('_', '-')}: also given with --set {name}; allowed: one of them")
             fixed[name] = value
-    return expand_grid(algos, parse_seeds(args.seeds), grid, scenario=args.scenario, fixed_learner=fixed)
+    return expand_grid(
+        algos, parse_seeds(args.seeds), grid, scenario=scenario, fixed_env=fixed_env, fixed_learner=fixed
+    )
+
+
+def sweep_scenario(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
+    """The preset of the cells and the environment fields fixed for every cell: a scenario file's
+    changes to its preset (but the fields swept with --set), then the environment flags (refused
+    for a field that --set sweeps)."""
+    from riskmarl.envs.presets import preset_and_overrides
+    from riskmarl.experiments.spec import split_set
+
+    name, fixed = preset_and_overrides(args.scenario)
+    swept = {split_set(text)[0].rpartition(".")[2] for text in args.sets}
+    fixed = {k: v for k, v in fixed.items() if k not in swept}
+    for key, value in overrides_from_args(args, EnvConfig).items():
+        if key in swept:
+            raise ConfigError(
+                f"{key}: fixed for every cell (--{key.replace('_', '-')}) and swept (--set {key}); allowed: one of them"
+            )
+        fixed[key] = value
+    return name, fixed
 
 
 def command_line(args: argparse.Namespace) -> str:
     """The command as a user would type it again (recorded in DIR/sweep.json)."""
+    import json
     import shlex
 
     parts = ["riskmarl", "sweep", "--algos", args.algos, "--seeds", args.seeds]
     for text in args.sets:
         parts += ["--set", text]
-    parts += ["--out", args.out, "--scenario", args.scenario]
+    scenario, fixed_env = sweep_scenario(args)
+    parts += ["--out", args.out, "--scenario", scenario]
+    for key, value in fixed_env.items():
+        flag = "--" + key.replace("_", "-")
+        if isinstance(value, bool):
+            parts.append(flag if value else "--no-" + flag[2:])
+        else:
+            parts += [flag, json.dumps(value, separators=(",", ":")) if isinstance(value, list) else str(value)]
     for flag in ("epochs", "eval_episodes", "workers", "address"):
         value = getattr(args, flag)
         if value is not None:

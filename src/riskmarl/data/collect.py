@@ -134,6 +134,8 @@ def slice_rows(total: int, fraction: float, start: float) -> tuple[int, int]:
 
 # ---------------------------------------------------------------------------------------- rollouts
 ActFn = Callable[[np.ndarray], np.ndarray]  # obs [B, S] -> actions [B, I]
+#: ``(episodes done, episodes)``: how a collection reports its progress (``collect_dataset(progress=...)``).
+ProgressFn = Callable[[int, int], None]
 
 
 def rollout(
@@ -191,7 +193,7 @@ def collect_dataset(
     start: float | None = None,
     episodes: int = 300,
     seed: int = 0,
-    progress: bool = True,
+    progress: bool | ProgressFn = True,
     **behaviour_options: Any,
 ) -> Path:
     """Run a behaviour policy for ``episodes`` episodes and save a slice of its transitions.
@@ -212,7 +214,9 @@ def collect_dataset(
             minibatches (``numpy.random.default_rng``) and the environment (episode ``e`` of the
             batched tiers uses ``seed + e``; the online run resets once with ``seed``). The same
             seed gives the same arrays, byte for byte, on the same machine and PyTorch build.
-        progress: show a tqdm bar with the episode test return (only on a terminal).
+        progress: show a tqdm bar with the episode test return (only on a terminal); or a
+            function called with ``(episodes done, episodes)`` as the run goes (after each episode
+            of ``online-dqn`` / ``replay``, once at the end of the batched tiers), without a bar.
         **behaviour_options: ``online-dqn`` / ``replay``: ``config=OnlineDQNConfig(...)`` or
             any of its fields (``lr=3e-4``, ...). ``expert`` / ``medium``: ``policy`` (a policy
             file or a :class:`~riskmarl.policy.QPolicy`, required), ``epsilon`` (default 0.05 /
@@ -231,29 +235,25 @@ def collect_dataset(
         raise ConfigError(f"behaviour: {behaviour!r} is not known; allowed: {', '.join(BEHAVIOURS)}")
     check_episodes(env, episodes)
     check_seed("seed", seed, episodes)
-    default_fraction, default_start = DEFAULT_SLICE[behaviour]
-    if behaviour == "replay" and (fraction not in (None, 1.0) or start not in (None, 0.0)):
-        raise ConfigError(
-            f"fraction/start: replay keeps the whole run, found fraction={fraction}, start={start}; "
-            "allowed: leave them out (or fraction 1, start 0), or use behaviour online-dqn for a slice"
-        )
-    fraction = default_fraction if fraction is None else fraction
-    start = default_start if start is None else start
-    total = episodes * env.episode_length
-    first_row, n_rows = slice_rows(total, fraction, start)
+    fraction, start = resolve_slice(behaviour, fraction, start)
+    slice_rows(episodes * env.episode_length, fraction, start)
     out = Path(out)
+    report = progress if callable(progress) else None
+    show_bar = bool(progress) and report is None
 
     behaviour_meta: dict[str, Any] = {"name": behaviour}
     policy_file: tuple[Path, bytes] | None = None
     if behaviour in ("online-dqn", "replay"):
         config = _dqn_config(behaviour, behaviour_options)
         returns: list[float] = []
-        bar = _bar(episodes, f"collect {behaviour}", "episode", progress)
+        bar = _bar(episodes, f"collect {behaviour}", "episode", show_bar)
 
         def on_episode(index: int, test_return: float) -> None:
             returns.append(test_return)
             bar.update(1)
             bar.set_postfix(test_return=f"{test_return / 1000:.3f}", last10=f"{np.mean(returns[-10:]) / 1000:.3f}")
+            if report is not None:
+                report(index + 1, episodes)
 
         try:
             log, agents = run_online_dqn(env, config, episodes, seed, on_episode)
@@ -274,7 +274,7 @@ def collect_dataset(
             "seed": seed,
             "config": config.to_dict(),
         }
-        policy_file = (policy_path, policy_bytes(agents.policy_net(), env, 1.0, meta))
+        policy_file = (policy_path, policy_bytes(QPolicy(agents.policy_net(), env, 1.0, meta)))
     else:
         rollout_batch = behaviour_options.pop("rollout_batch", DEFAULT_ROLLOUT_BATCH)
         check_int("rollout_batch", rollout_batch, 1)
@@ -291,10 +291,80 @@ def collect_dataset(
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
-            log = rollout(env, act, episodes, seed, float(epsilon), rollout_batch, progress, f"collect {behaviour}")
+            log = rollout(env, act, episodes, seed, float(epsilon), rollout_batch, show_bar, f"collect {behaviour}")
         finally:
             torch.set_num_threads(threads)
+        if report is not None:
+            report(episodes, episodes)
 
+    dataset = _slice_of(log, env, behaviour_meta, fraction, start, episodes, seed, __version__)
+    if policy_file is None:
+        return save_dataset(dataset, out)
+    return _save_dataset_and_policy(dataset, out, *policy_file)
+
+
+# ---------------------------------------------------------------------------------------- slices
+def resolve_slice(behaviour: str, fraction: float | None, start: float | None) -> tuple[float, float]:
+    """``(fraction, start)`` of a dataset of ``behaviour``: None becomes the behaviour's default
+    (:data:`DEFAULT_SLICE`); ``replay`` accepts only the whole run (fraction 1, start 0)."""
+    default_fraction, default_start = DEFAULT_SLICE[behaviour]
+    if behaviour == "replay" and (fraction not in (None, 1.0) or start not in (None, 0.0)):
+        raise ConfigError(
+            f"fraction/start: replay keeps the whole run, found fraction={fraction}, start={start}; "
+            "allowed: leave them out (or fraction 1, start 0), or use behaviour online-dqn for a slice"
+        )
+    return (default_fraction if fraction is None else fraction, default_start if start is None else start)
+
+
+def cut_slice(
+    run: OfflineDataset, fraction: float | None = None, start: float | None = None, behaviour: str | None = None
+) -> OfflineDataset:
+    """The dataset that :func:`collect_dataset` ``(..., behaviour, fraction, start)`` writes, cut
+    from ``run``, the whole run of the same collection (fraction 1, start 0: what ``replay``
+    writes, or ``behaviour`` ``random`` with ``fraction=1, start=0``).
+
+    The behaviour's experience does not depend on the slice, so the result equals the direct
+    collection with the same seed, arrays, checksum and metadata alike (``behaviour`` None: the
+    run's own; ``online-dqn`` and ``replay`` are one run). Save it with
+    :func:`~riskmarl.data.save_dataset`; copy the run's behaviour policy beside it if it has one.
+    """
+    meta = run.metadata
+    info = meta.get("slice", {})
+    total = info.get("total_transitions")
+    if info.get("first_row") != 0 or info.get("n_rows") != total or run.n_transitions != total:
+        raise ConfigError(
+            f"run: a slice (rows {info.get('first_row')} .. of {total}) is not a whole run; "
+            "allowed: a dataset with fraction 1 and start 0 (behaviour replay)"
+        )
+    behaviour_meta = dict(meta["behaviour"])
+    if behaviour is not None:
+        if behaviour not in BEHAVIOURS:
+            raise ConfigError(f"behaviour: {behaviour!r} is not known; allowed: {', '.join(BEHAVIOURS)}")
+        same_run = {behaviour, behaviour_meta["name"]} <= {"online-dqn", "replay"}
+        if behaviour != behaviour_meta["name"] and not same_run:
+            raise ConfigError(
+                f"behaviour: {behaviour!r} is not the behaviour of the run ({behaviour_meta['name']!r}); "
+                "allowed: the run's behaviour (online-dqn and replay are one run)"
+            )
+        behaviour_meta["name"] = behaviour
+    fraction, start = resolve_slice(behaviour_meta["name"], fraction, start)
+    episodes, seed, version = int(info["episodes"]), meta["seed"], meta["package_version"]
+    return _slice_of(run, run.env_config, behaviour_meta, fraction, start, episodes, seed, version)
+
+
+def _slice_of(
+    log: Experience | OfflineDataset,
+    env: EnvConfig,
+    behaviour_meta: dict[str, Any],
+    fraction: float,
+    start: float,
+    episodes: int,
+    seed: int,
+    package_version: str,
+) -> OfflineDataset:
+    """Rows ``[start, start + fraction)`` of the whole run ``log`` as a dataset, with its metadata."""
+    total = episodes * env.episode_length
+    first_row, n_rows = slice_rows(total, fraction, start)
     rows = slice(first_row, first_row + n_rows)
     dones = np.logical_or(log.terminals, log.truncations)
     metadata: dict[str, Any] = {
@@ -313,7 +383,7 @@ def collect_dataset(
             "first_row_starts_episode": bool(first_row == 0 or dones[first_row - 1]),
         },
         "seed": seed,
-        "package_version": __version__,
+        "package_version": package_version,
         "created_by": "riskmarl.data.collect_dataset",
         "sha256": "",
     }
@@ -327,9 +397,7 @@ def collect_dataset(
         infos={name: arr[rows].copy() for name, arr in log.infos.items()},
         metadata=metadata,
     )
-    if policy_file is None:
-        return save_dataset(dataset, out)
-    return _save_dataset_and_policy(dataset, out, *policy_file)
+    return dataset
 
 
 def _save_dataset_and_policy(dataset: OfflineDataset, out: Path, policy_path: Path, data: bytes) -> Path:
@@ -410,10 +478,13 @@ __all__ = [
     "DEFAULT_SLICE",
     "MAX_COLLECT_BYTES",
     "Behaviour",
+    "ProgressFn",
     "behaviour_policy_path",
     "check_episodes",
     "collect_dataset",
+    "cut_slice",
     "max_collect_episodes",
+    "resolve_slice",
     "rollout",
     "slice_rows",
     "transition_bytes",

@@ -7,8 +7,8 @@ A cell's run folder is ``DIR/runs/<cell name>/``: the learner's run folder (``co
 - ``cell_status.json``: ``status`` (``done`` or ``failed``), ``error`` (one line), ``wall_s``;
 - ``error.txt``: the traceback of the last failure (removed when the cell is run again);
 - ``trajectory.npz``: for a cell with the extra ``trajectory``, the first test episode (seed
-  :data:`riskmarl.evaluate.TEST_SEED`) of its final policy: ``positions [T + 1, I, 2]`` and
-  ``in_risk_region [T, I]`` (what Fig. 6 draws);
+  :data:`riskmarl.evaluate.TEST_SEED`) of its final policy: ``positions [T + 1, I, 2]``,
+  ``in_risk_region [T, I]`` and ``actions [T, I]`` (what Fig. 6 and its filmstrips draw);
 - ``frontier.csv``: for a cell with the extra ``frontier``, its final policy acting on each risk
   measure of the frontier experiment (:func:`record_frontier`), one row per measure;
 - ``tail.npz`` / ``tail.json``: for a train or behaviour cell, the *tail evaluation* of its final
@@ -148,8 +148,9 @@ def validate_for_learner(cells: Sequence[CellSpec]) -> None:
 
 def validate_for_collector(cells: Sequence[CellSpec]) -> None:
     """Check, before any work, what riskmarl's dataset collector would refuse: the behaviour policy
-    of every dataset and every dataset slice."""
+    of every dataset and every dataset slice (``replay`` keeps only the whole run)."""
     from riskmarl.data import BEHAVIOURS, slice_rows
+    from riskmarl.data.collect import resolve_slice
 
     for cell in cells:
         if not cell.needs_dataset():
@@ -159,6 +160,7 @@ def validate_for_collector(cells: Sequence[CellSpec]) -> None:
             raise ConfigError(
                 f"behaviour: {data.behaviour!r} is not a behaviour policy; allowed: {', '.join(BEHAVIOURS)}"
             )
+        resolve_slice(data.behaviour, data.fraction, data.start)
         slice_rows(data.episodes * cell.env_config().episode_length, data.fraction, data.start)
 
 
@@ -239,7 +241,8 @@ def evaluate_idle(cell: CellSpec, run_dir: Path) -> None:
 
 def record_trajectory(cell: CellSpec, run_dir: Path) -> None:
     """The extra ``trajectory``: the first test episode of the run's final policy, with the UAVs'
-    cells, as ``trajectory.npz`` (``positions [T + 1, I, 2]``, ``in_risk_region [T, I]``)."""
+    cells, as ``trajectory.npz`` (``positions [T + 1, I, 2]``, ``in_risk_region [T, I]``,
+    ``actions [T, I]``)."""
     from riskmarl.evaluate import TEST_SEED, rollout
     from riskmarl.policy import load_policy
 
@@ -251,6 +254,7 @@ def record_trajectory(cell: CellSpec, run_dir: Path) -> None:
             handle,
             positions=traj.positions[:, 0],
             in_risk_region=traj.in_risk_region[:, 0],
+            actions=traj.actions[:, 0],
             seed=np.int64(TEST_SEED),
         )
 

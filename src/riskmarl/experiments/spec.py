@@ -256,10 +256,58 @@ def _jsonable(value: Any) -> Any:
 def dataset_key(env_config: EnvConfig, data: DataParams, version: str | None = None) -> str:
     """Content address of a dataset: 16 hex digits of the SHA-256 of the resolved env config, the
     collection parameters (behaviour, fraction, start, episodes) and the data seed, plus the
-    package version (a new release may collect differently). Same key -> one file."""
+    package version and the collector's procedure version
+    (:data:`riskmarl.data.online_dqn.PROCEDURE_VERSION`): data of another procedure never
+    matches. Same key -> one file."""
     if version is None:
         from riskmarl import __version__ as version
-    payload = {"env_config": env_config.to_dict(), "data": data.to_dict(), "riskmarl": version, "key_version": 1}
+    from riskmarl.data.online_dqn import PROCEDURE_VERSION
+
+    payload = {
+        "env_config": env_config.to_dict(),
+        "data": data.to_dict(),
+        "riskmarl": version,
+        "key_version": 1,
+        "collector": PROCEDURE_VERSION,
+    }
+    text = json.dumps(_jsonable(payload), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+#: Behaviours whose whole run one collection makes for every slice (``online-dqn`` and ``replay``
+#: are one run of the online DQN: the slice is cut from its experience afterwards).
+ONLINE_BEHAVIOURS: tuple[str, ...] = ("online-dqn", "replay")
+
+
+def experience_params(data: DataParams) -> dict[str, Any]:
+    """What determines the behaviour's run of ``data``: every collection parameter but the slice
+    (``fraction``, ``start``), with ``replay`` named ``online-dqn`` (one run)."""
+    out = data.to_dict()
+    del out["fraction"], out["start"]
+    if out["behaviour"] in ONLINE_BEHAVIOURS:
+        out["behaviour"] = ONLINE_BEHAVIOURS[0]
+    return out
+
+
+def experience_key(env_config: EnvConfig, data: DataParams, version: str | None = None) -> str:
+    """Content address of the behaviour's whole run (its *experience*) that the dataset of
+    ``data`` is a slice of: 16 hex digits of the SHA-256 of the resolved env config, the
+    collection parameters without the slice (:func:`experience_params`), the data seed, the
+    package version and the dataset format version. Datasets that differ only in ``fraction`` /
+    ``start`` have one experience key."""
+    if version is None:
+        from riskmarl import __version__ as version
+    from riskmarl.data.dataset import FORMAT_VERSION
+    from riskmarl.data.online_dqn import PROCEDURE_VERSION
+
+    payload = {
+        "env_config": env_config.to_dict(),
+        "experience": experience_params(data),
+        "riskmarl": version,
+        "dataset_format": FORMAT_VERSION,
+        "key_version": 1,
+        "collector": PROCEDURE_VERSION,
+    }
     text = json.dumps(_jsonable(payload), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -457,12 +505,15 @@ __all__ = [
     "ENV_KEYS",
     "EXTRAS",
     "IDLE_ALGO",
+    "ONLINE_BEHAVIOURS",
     "CellKind",
     "CellSpec",
     "DataParams",
     "classify_key",
     "dataset_key",
     "expand_grid",
+    "experience_key",
+    "experience_params",
     "format_value",
     "merge_cells",
     "parse_seeds",

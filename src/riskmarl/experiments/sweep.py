@@ -5,14 +5,18 @@ Layout of a sweep folder ``DIR``::
     DIR/sweep.json          the cells of the last sweep run in DIR (and how it was started)
     DIR/cells.csv           one row per cell of that sweep: parameters, status, final metrics
     DIR/datasets/<key>/     the content-addressed dataset cache (riskmarl.experiments.cache)
+    DIR/datasets/experience/<key>/  the online behaviours' whole runs the datasets are cut from
     DIR/runs/<cell name>/   one run folder per cell (riskmarl.experiments.cell)
 
 The scheduler first collects the datasets that the unfinished cells need (one task per distinct
-dataset), then starts each cell as soon as its dataset exists, keeping at most
-``backend.capacity`` tasks in flight. A finished cell (``summary.json`` present) is skipped; an
-unfinished one resumes from its checkpoint; a failed cell is recorded (``error.txt`` in its
-folder) and the others go on. An interrupted sweep (Ctrl-C, ``kill``) stops its workers; run the
-same command again to go on.
+collection: the online behaviours' datasets that differ only in their slice share one task, which
+collects their run once and cuts every slice from it, :mod:`riskmarl.experiments.cache`), then
+starts each cell as soon as its dataset exists, keeping at most ``backend.capacity`` tasks in
+flight. The progress bar shows the cells done, running and failed, the episodes of each running
+collection, and an estimate of the time left once one exists (:class:`SweepProgress`). A
+finished cell (``summary.json`` present) is skipped; an unfinished one resumes from its
+checkpoint; a failed cell is recorded (``error.txt`` in its folder) and the others go on. An
+interrupted sweep (Ctrl-C, ``kill``) stops its workers; run the same command again to go on.
 
 Everything that can be refused is checked before any work and before ``sweep.json`` is written:
 the cells, the learner configs, the dataset parameters (a known behaviour policy, a slice that
@@ -40,7 +44,15 @@ from typing import Any
 from riskmarl.envs import EnvConfig
 from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.experiments.backends import Backend, WorkerLost, make_backend
-from riskmarl.experiments.cache import CollectFn, cached_dataset_path, ensure_dataset
+from riskmarl.experiments.cache import (
+    CollectFn,
+    cached_dataset_path,
+    collection_of,
+    ensure_dataset,
+    ensure_experience,
+    read_progress,
+    shares_experience,
+)
 from riskmarl.experiments.cell import (
     CELL_STATUS_FILE,
     Trainer,
@@ -76,9 +88,23 @@ class SweepResult:
         return self.out / CELLS_CSV
 
 
-def collect_task(root: str, env: dict[str, Any], data: dict[str, Any], collect: CollectFn | None) -> str:
-    """Task: make sure one dataset is in the cache (returns its path as text)."""
-    return str(ensure_dataset(Path(root), EnvConfig.from_dict(env), DataParams(**data), collect=collect))
+def collect_task(
+    root: str, env: dict[str, Any], data: Sequence[dict[str, Any]], collect: CollectFn | None
+) -> dict[str, str]:
+    """Task: make sure the datasets ``data`` (of one collection: one experience, or one dataset)
+    are in the cache. Returns the error of each dataset that could not be made, by dataset key;
+    a failed collection of their shared experience raises (all of them need it)."""
+    env_config = EnvConfig.from_dict(env)
+    params = [DataParams(**d) for d in data]
+    if len(params) > 1 and shares_experience(params[0], collect):
+        ensure_experience(Path(root), env_config, params[0], collect)
+    errors: dict[str, str] = {}
+    for item in params:
+        try:
+            ensure_dataset(Path(root), env_config, item, collect=collect)
+        except Exception as exc:
+            errors[dataset_key(env_config, item)] = f"{type(exc).__name__}: {exc}".splitlines()[0][:500]
+    return errors
 
 
 def run_sweep(
@@ -129,9 +155,10 @@ def run_sweep(
             {"command": command or " ".join(sys.argv), "cells": [c.to_dict() for c in cells]},
         )
         pending = [c for c in cells if not is_complete(out, c)]
+        state = SweepProgress(len(cells), done=len(cells) - len(pending), capacity=engine.capacity)
         bar = _progress_bar(len(cells), len(cells) - len(pending), progress)
         previous_term = _stop_on_sigterm()
-        _schedule(engine, out, pending, len(cells) - len(pending), bar, progress, failed, trainer, collect)
+        _schedule(engine, out, pending, state, bar, progress, failed, trainer, collect)
         interrupted = False
     finally:
         if own_backend:
@@ -169,22 +196,34 @@ def check_out_folder(out: Path, cells: Sequence[CellSpec]) -> None:
         )
 
 
+@dataclass
+class _CollectionTask:
+    """One collection task of the scheduler: the datasets it makes and the cells that wait for them."""
+
+    env: dict[str, Any]
+    progress_file: Path
+    data: list[dict[str, Any]] = field(default_factory=list)
+    keys: list[str] = field(default_factory=list)
+    """The dataset key of each of ``data``."""
+    cells: list[tuple[CellSpec, str]] = field(default_factory=list)
+    """The waiting cells, each with its dataset key."""
+
+
 def _schedule(
     engine: Backend,
     out: Path,
     pending: list[CellSpec],
-    finished: int,
+    state: SweepProgress,
     bar: Any,
     progress: bool,
     failed: list[dict[str, Any]],
     trainer: Trainer | None,
     collect: CollectFn | None,
 ) -> None:
-    """Run the ``pending`` cells on ``engine``: datasets first, each cell once its dataset exists;
-    appends every failure to ``failed``."""
-    # Datasets the pending cells need, by key; the cells waiting for each.
-    waiting: dict[str, list[CellSpec]] = {}
-    requests: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {}
+    """Run the ``pending`` cells on ``engine``: collections first, each cell once its dataset
+    exists; appends every failure to ``failed``."""
+    root = out / "datasets"
+    tasks: dict[str, _CollectionTask] = {}  # by collection key (cache.collection_of)
     ready: list[CellSpec] = []
     for cell in pending:
         if not cell.needs_dataset():
@@ -192,41 +231,54 @@ def _schedule(
             continue
         env_config, data = cell.env_config(), cell.data_params()
         key = dataset_key(env_config, data)
-        if cached_dataset_path(out / "datasets", key) is not None:
+        if cached_dataset_path(root, key) is not None:
             ready.append(cell)
-        else:
-            waiting.setdefault(key, []).append(cell)
-            requests[key] = (env_config.to_dict(), data.to_dict())
+            continue
+        found = collection_of(root, env_config, data, collect)
+        task = tasks.get(found.key)
+        if task is None:
+            task = tasks[found.key] = _CollectionTask(env_config.to_dict(), found.progress_file)
+            state.collections[found.key] = CollectionState(0 if found.collected else data.episodes)
+        if key not in task.keys:
+            task.keys.append(key)
+            task.data.append(data.to_dict())
+        task.cells.append((cell, key))
 
-    counts = {"done": finished, "failed": 0}
-    in_flight: dict[Any, tuple[str, Any]] = {}  # handle -> ("data", key) or ("cell", CellSpec)
-    data_queue = list(requests)
+    in_flight: dict[Any, tuple[str, Any]] = {}  # handle -> ("data", collection key) or ("cell", CellSpec)
+    data_queue = list(tasks)
     while data_queue or ready or in_flight:
         while len(in_flight) < engine.capacity and (data_queue or ready):
-            if data_queue:  # datasets first: cells wait for them
-                key = data_queue.pop(0)
-                env_d, data_d = requests[key]
-                handle = engine.submit(collect_task, str(out / "datasets"), env_d, data_d, collect)
-                in_flight[handle] = ("data", key)
+            if data_queue:  # collections first: cells wait for them
+                ckey = data_queue.pop(0)
+                task = tasks[ckey]
+                handle = engine.submit(collect_task, str(root), task.env, task.data, collect)
+                in_flight[handle] = ("data", ckey)
+                state.collections[ckey].running = True
             else:
                 cell = ready.pop(0)
                 handle = engine.submit(execute_cell, cell.to_dict(), str(out), trainer, collect)
                 in_flight[handle] = ("cell", cell)
-        _show(bar, counts, in_flight)
+                state.running[cell.name] = time.monotonic()
+        _show(bar, state, tasks)
         done_handles = engine.wait(list(in_flight), timeout=POLL_S)
         for handle in done_handles:
             what, item = in_flight.pop(handle)
             if what == "data":
+                task = tasks.pop(item)
+                state.collections.pop(item, None)
                 try:
-                    engine.result(handle)
-                    ready.extend(waiting.pop(item, []))
+                    errors: dict[str, str] = engine.result(handle)
                 except (Exception, WorkerLost) as exc:  # the collection failed: its cells fail
-                    message = f"dataset collection failed: {type(exc).__name__}: {exc}"
-                    for cell in waiting.pop(item, []):
-                        record_failure(run_dir_of(out, cell), cell, message)
-                        failed.append({"name": cell.name, "error": message})
-                        counts["failed"] += 1
-                        _advance(bar)
+                    errors = dict.fromkeys(task.keys, f"{type(exc).__name__}: {exc}")
+                for cell, key in task.cells:
+                    if key not in errors:
+                        ready.append(cell)
+                        continue
+                    message = f"dataset collection failed: {errors[key]}"
+                    record_failure(run_dir_of(out, cell), cell, message)
+                    failed.append({"name": cell.name, "error": message})
+                    state.failed += 1
+                    _advance(bar, state)
                 continue
             cell = item
             try:
@@ -235,15 +287,13 @@ def _schedule(
                 message = f"{type(exc).__name__}: {exc}"
                 record_failure(run_dir_of(out, cell), cell, message)
                 result = {"name": cell.name, "status": "failed", "error": message}
+            state.cell_ended(cell.name, result)
             if result.get("status") == "failed":
-                counts["failed"] += 1
                 failed.append({"name": cell.name, "error": result.get("error", "")})
                 if bar is None and progress:
                     print(f"riskmarl: cell {cell.name} failed: {result.get('error', '')}", file=sys.stderr)
-            else:
-                counts["done"] += 1
-            _advance(bar)
-        _show(bar, counts, in_flight)
+            _advance(bar, state)
+        _show(bar, state, tasks)
 
 
 def _stop_on_sigterm() -> Any:
@@ -258,6 +308,110 @@ def _stop_on_sigterm() -> Any:
     return signal.signal(signal.SIGTERM, handler)
 
 
+# ------------------------------------------------------------------------------ progress
+#: The bar: cells finished of all, the elapsed time, then :meth:`SweepProgress.text` (no tqdm
+#: rate or estimate: tqdm's would divide by cells done, counting the collections as cell time).
+BAR_FORMAT = "{desc}: {n_fmt}/{total_fmt} cells |{bar}| {elapsed}{postfix}"
+
+
+@dataclass
+class CollectionState:
+    """A collection of the sweep, as the progress bar sees it."""
+
+    episodes: int
+    """Episodes it runs (0: its run is cached, only the slices are cut)."""
+    done: int = 0
+    """Episodes done so far (from its progress file)."""
+    rate: float | None = None
+    """Episodes per second so far; None before the first episode (or without a progress file)."""
+    running: bool = False
+    """Whether its task has started (else it is queued)."""
+
+
+@dataclass
+class SweepProgress:
+    """What the sweep's progress bar shows: cells done / running / failed, each collection's
+    episodes, and an estimate of the time left (:meth:`eta`) once there is something to base it on."""
+
+    total: int
+    """Cells of the sweep."""
+    done: int = 0
+    """Cells finished (in earlier runs too)."""
+    failed: int = 0
+    capacity: int = 1
+    """Tasks that run at once."""
+    cell_seconds: list[float] = field(default_factory=list)
+    """Wall time of each cell trained in this run (skipped and failed ones not counted)."""
+    running: dict[str, float] = field(default_factory=dict)
+    """Running cells: name -> start (``time.monotonic``)."""
+    collections: dict[str, CollectionState] = field(default_factory=dict)
+    """Collections not finished yet, running or queued, by collection key."""
+
+    def cell_ended(self, name: str, result: dict[str, Any]) -> None:
+        """Count a cell's result (``execute_cell``'s dict: status done, skipped or failed, wall_s)."""
+        self.running.pop(name, None)
+        if result.get("status") == "failed":
+            self.failed += 1
+            return
+        self.done += 1
+        wall = result.get("wall_s")
+        if result.get("status") == "done" and isinstance(wall, int | float) and wall > 0:
+            self.cell_seconds.append(float(wall))
+
+    def eta(self, now: float) -> float | None:
+        """Seconds left, or None while there is nothing to base it on: before a cell of this run
+        finished training, and while a collection is left whose episode rate is unknown (no
+        running collection has finished an episode yet).
+
+        The work left (each collection's episodes left at its rate, or the mean rate of the
+        running ones for a queued one, plus the cells left at the mean cell time, less what the
+        running cells have done) shared by ``capacity`` workers; at least the longest collection
+        left plus one cell (its cells train after it)."""
+        if not self.cell_seconds:
+            return None
+        per_cell = sum(self.cell_seconds) / len(self.cell_seconds)
+        left = [c for c in self.collections.values() if c.done < c.episodes]
+        rates = [c.rate for c in left if c.running and c.rate]
+        if left and not rates:
+            return None
+        mean_rate = sum(rates) / len(rates) if rates else 1.0
+        collect_s = [(c.episodes - c.done) / (c.rate if c.running and c.rate else mean_rate) for c in left]
+        cells_left = max(self.total - self.done - self.failed, 0)
+        started = sum(min(max(now - t, 0.0), per_cell) for t in self.running.values())
+        train_s = max(cells_left * per_cell - started, 0.0)
+        longest = max(collect_s) + per_cell if collect_s else 0.0
+        return max((sum(collect_s) + train_s) / max(self.capacity, 1), longest)
+
+    def text(self, now: float) -> str:
+        """The bar's status: ``done 3, running 2, collecting 120/300 + 45/300 episodes,
+        1 collection queued, ETA 12 min`` (``failed N`` after ``running`` when cells failed;
+        ``no ETA yet`` until :meth:`eta` has one)."""
+        parts = [f"done {self.done}", f"running {len(self.running)}"]
+        if self.failed:
+            parts.append(f"failed {self.failed}")
+        collecting = [c for c in self.collections.values() if c.running and c.episodes]
+        if collecting:
+            counts = " + ".join(f"{c.done}/{c.episodes}" for c in collecting)
+            parts.append(f"collecting {counts} episodes")
+        queued = sum(1 for c in self.collections.values() if not c.running and c.episodes)
+        if queued:
+            parts.append(f"{queued} collection{'s' if queued > 1 else ''} queued")
+        eta = self.eta(now)
+        parts.append("no ETA yet" if eta is None else f"ETA {format_duration(eta)}")
+        return ", ".join(parts)
+
+
+def format_duration(seconds: float) -> str:
+    """``45 s``, ``12 min``, ``2 h 39 min``."""
+    whole = max(0, round(seconds))
+    if whole < 60:
+        return f"{whole} s"
+    minutes = round(whole / 60)
+    if minutes < 60:
+        return f"{minutes} min"
+    return f"{minutes // 60} h {minutes % 60} min"
+
+
 def _progress_bar(total: int, initial: int, progress: bool) -> Any:
     if not progress:
         return None
@@ -265,22 +419,25 @@ def _progress_bar(total: int, initial: int, progress: bool) -> Any:
 
     if not sys.stderr.isatty():
         return None
-    return tqdm(total=total, initial=initial, unit="cell", desc="sweep", dynamic_ncols=True)
+    return tqdm(total=total, initial=initial, desc="sweep", dynamic_ncols=True, bar_format=BAR_FORMAT)
 
 
-def _show(bar: Any, counts: dict[str, int], in_flight: dict[Any, tuple[str, Any]]) -> None:
+def _show(bar: Any, state: SweepProgress, tasks: dict[str, _CollectionTask]) -> None:
+    """Read the progress files of the running collections and redraw the bar."""
     if bar is None:
         return
-    running = sum(1 for what, _ in in_flight.values() if what == "cell")
-    collecting = len(in_flight) - running
-    postfix = {"done": counts["done"], "running": running, "failed": counts["failed"]}
-    if collecting:
-        postfix["collecting"] = collecting
-    bar.set_postfix(postfix, refresh=True)
+    for key, collection in state.collections.items():
+        if collection.running and collection.episodes:
+            found = read_progress(tasks[key].progress_file)
+            if found is not None:
+                collection.done, collection.rate = found.episodes_done, found.rate
+    bar.set_postfix_str(state.text(time.monotonic()), refresh=True)
 
 
-def _advance(bar: Any) -> None:
+def _advance(bar: Any, state: SweepProgress) -> None:
+    """One more cell finished: the bar moves on, with the status that counts it."""
     if bar is not None:
+        bar.set_postfix_str(state.text(time.monotonic()), refresh=False)
         bar.update(1)
 
 
@@ -336,12 +493,16 @@ def load_sweep_cells(out: str | os.PathLike[str]) -> list[CellSpec]:
 
 
 __all__ = [
+    "BAR_FORMAT",
     "CELLS_CSV",
     "CELL_STATUS_FILE",
     "SWEEP_JSON",
+    "CollectionState",
+    "SweepProgress",
     "SweepResult",
     "check_out_folder",
     "collect_task",
+    "format_duration",
     "load_sweep_cells",
     "read_csv",
     "run_sweep",
