@@ -29,6 +29,13 @@ the run's names (a foreign ``config.json``, a ``checkpoints/`` without a riskmar
 ``checkpoints/`` or ``tensorboard/`` that is a symbolic link, ...) is refused, also with
 ``overwrite``; other files are never touched. Symbolic links are never followed for removal.
 
+**Advice in refusals.** A refusal names what would resolve it in the caller's own terms
+(:class:`RefusalOptions`): a Python caller of :func:`riskmarl.learner.train` reads ``resume=True``
+/ ``overwrite=True`` / ``another out_dir`` (:data:`PYTHON_OPTIONS`, the default), ``riskmarl
+train`` its flags ``--resume`` / ``--overwrite`` / ``another --out`` (:data:`CLI_OPTIONS`, passed
+with ``RunFolder(..., options=CLI_OPTIONS)`` or, around a call of ``train``, with
+:func:`refusals_name`).
+
 :func:`load_checkpoint` validates what it loads (types, the epoch against the history and the
 run's epochs), so a tampered checkpoint is a one-line :class:`~riskmarl.errors.CheckpointError`.
 The RNG states of a run (:func:`rng_states`, :func:`restore_rng_states`) are part of a checkpoint.
@@ -42,6 +49,8 @@ import os
 import random
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from contextvars import ContextVar
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +91,38 @@ RESUMABLE_CHANGES = ("epochs", "tensorboard", "dataset")
 
 #: Keys of every checkpoint, in the order they are written.
 CHECKPOINT_KEYS = ("epoch", "config", "dataset_sha256", "env_config", "net", "learner", "rng", "history", "best")
+
+
+# ---------------------------------------------------------------------------------- advice in refusals
+@dataclass(frozen=True)
+class RefusalOptions:
+    """How the refusals of a :class:`RunFolder` name the options that resolve them."""
+
+    resume: str
+    """Continue the run in the folder."""
+    overwrite: str
+    """Replace the run in the folder."""
+    another_out: str
+    """Use another folder."""
+
+
+#: The keywords of :func:`riskmarl.learner.train` (the default).
+PYTHON_OPTIONS = RefusalOptions("resume=True", "overwrite=True", "another out_dir")
+#: The flags of ``riskmarl train``.
+CLI_OPTIONS = RefusalOptions("--resume", "--overwrite", "another --out")
+
+_OPTIONS: ContextVar[RefusalOptions] = ContextVar("riskmarl_refusal_options", default=PYTHON_OPTIONS)
+
+
+@contextmanager
+def refusals_name(options: RefusalOptions) -> Iterator[None]:
+    """Within: a :class:`RunFolder` made without ``options`` names these (e.g. ``riskmarl train``
+    wraps its call of :func:`riskmarl.learner.train` in ``refusals_name(CLI_OPTIONS)``)."""
+    token = _OPTIONS.set(options)
+    try:
+        yield
+    finally:
+        _OPTIONS.reset(token)
 
 
 # ---------------------------------------------------------------------------------- RNG states
@@ -262,11 +303,15 @@ class RunFolder:
         self,
         path: str | os.PathLike[str],
         normalise: Callable[[str, dict[str, Any]], dict[str, Any]] | None = None,
+        options: RefusalOptions | None = None,
     ) -> None:
         """``normalise(kind, d)``: a stored ``"config"`` or ``"net"`` dict with the fields a later
         version added filled in by their defaults, so that a run written before them still resumes
-        (the learner passes one; without it the dicts are compared as stored)."""
+        (the learner passes one; without it the dicts are compared as stored). ``options``: how
+        refusals name resume, overwrite and another folder (None: those of :func:`refusals_name`,
+        by default :data:`PYTHON_OPTIONS`)."""
         self.path = Path(path)
+        self.options = options or _OPTIONS.get()
         self._normalise = normalise or (lambda kind, d: d)
         self.config_path = self.path / CONFIG_FILE
         self.summary_path = self.path / SUMMARY_FILE
@@ -289,7 +334,7 @@ class RunFolder:
         ``overwrite``, another run's config with ``resume``, and, with ``overwrite``, a file under
         one of the run's names that riskmarl did not write.
         """
-        out = self.path
+        out, opt = self.path, self.options
         if resume and overwrite:
             raise ConfigError("resume and overwrite: both given; allowed: at most one of them")
         if out.is_symlink() and not out.exists():
@@ -320,12 +365,13 @@ class RunFolder:
                 )
                 raise ConfigError(
                     f"out: {out} is not a riskmarl run folder ({why}); riskmarl replaces only files it wrote; "
-                    "allowed: a new or empty folder, or another --out"
+                    f"allowed: a new or empty folder, or {opt.another_out}"
                 )
             if overwrite:  # none of the run's names: the run goes beside the other files
                 return None
             raise ConfigError(
-                f"out: {out} is not empty and holds no riskmarl run; allowed: a new or empty folder, or another --out"
+                f"out: {out} is not empty and holds no riskmarl run; allowed: a new or empty folder, "
+                f"or {opt.another_out}"
             )
         old = existing["train"]
         if overwrite:
@@ -334,14 +380,15 @@ class RunFolder:
         if not resume:
             raise ConfigError(
                 f"out: {out} already holds a run (algo {old.get('algo')!r}, seed {old.get('seed')!r}); "
-                "allowed: --resume to continue it, --overwrite to replace it, or another --out"
+                f"allowed: {opt.resume} to continue it, {opt.overwrite} to replace it, or {opt.another_out}"
             )
         diffs = _differences(_same_run(self._normalise("config", old)), _same_run(config))
         if diffs:
             raise ConfigError(
                 f"out: {out} holds a different run ({diffs[0]}"
                 + (f", and {len(diffs) - 1} more" if len(diffs) > 1 else "")
-                + "); allowed: the same config to --resume, --overwrite to replace it, or another --out"
+                + f"); allowed: the same config with {opt.resume}, {opt.overwrite} to replace it, "
+                f"or {opt.another_out}"
             )
         for name in RUN_DIRS:
             sub = out / name
@@ -354,7 +401,8 @@ class RunFolder:
         if existing is not None and existing.get("dataset_sha256") != sha:
             raise ConfigError(
                 f"dataset: {source} has checksum {sha[:12]}..., the run in {self.path} was trained on "
-                f"{str(existing.get('dataset_sha256'))[:12]}...; allowed: the run's dataset, or --overwrite"
+                f"{str(existing.get('dataset_sha256'))[:12]}...; allowed: the run's dataset, "
+                f"or {self.options.overwrite}"
             )
 
     def _run_config(self) -> dict[str, Any] | None:
@@ -374,7 +422,7 @@ class RunFolder:
         def refuse(name: str, why: str) -> ConfigError:
             return ConfigError(
                 f"out: {self.path / name} {why}; riskmarl replaces only files it wrote; "
-                "allowed: move or delete it yourself, or another --out"
+                f"allowed: move or delete it yourself, or {self.options.another_out}"
             )
 
         owned: list[Path] = []
@@ -423,7 +471,7 @@ class RunFolder:
         if blob["epoch"] > config["epochs"]:
             raise ConfigError(
                 f"epochs: {config['epochs']} is fewer than the {blob['epoch']} epochs the run in {self.path} has done; "
-                f"allowed: at least {blob['epoch']} to --resume it, or --overwrite"
+                f"allowed: at least {blob['epoch']} with {self.options.resume}, or {self.options.overwrite}"
             )
         return blob
 
@@ -505,14 +553,18 @@ class RunFolder:
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
+    "CLI_OPTIONS",
     "METRICS_COLUMNS",
+    "PYTHON_OPTIONS",
     "RESUMABLE_CHANGES",
     "RUN_FORMAT",
     "CsvLogger",
+    "RefusalOptions",
     "RunFolder",
     "TensorBoardLogger",
     "check_checkpoint",
     "load_checkpoint",
+    "refusals_name",
     "restore_rng_states",
     "rng_states",
     "seed_global_rngs",

@@ -98,8 +98,9 @@ def test_cli_reports_bad_input_in_one_line(capsys: pytest.CaptureFixture[str]) -
 def test_cli_demo_prints_a_table(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["demo", "--steps", "4", "--seed", "1"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[1].split("|")[0].strip() == "t"
-    assert [ln.split("|")[0].strip() for ln in lines[3:7]] == ["1", "2", "3", "4"]
+    head = next(i for i, ln in enumerate(lines) if "|" in ln)  # below the scenario line and the action legend
+    assert lines[head].split("|")[0].strip() == "t"
+    assert [ln.split("|")[0].strip() for ln in lines[head + 2 : head + 6]] == ["1", "2", "3", "4"]
     assert lines[-1].startswith("return over 4 steps:")
 
 

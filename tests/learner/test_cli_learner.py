@@ -101,7 +101,7 @@ def test_train_resume_and_evaluate_through_the_cli(
 ) -> None:
     run = tmp_path / "run"
     common = ["train", "--algo", "ma-ccqr-cvar", "--dataset", str(dataset_file), "--out", str(run),
-              "--hidden", "[32, 32]", "--eval-episodes", "5", "--no-progress", "--tensorboard", "false"]
+              "--hidden", "[32, 32]", "--eval-episodes", "5", "--no-progress", "--no-tensorboard"]
     assert main([*common, "--epochs", "2"]) == 0
     assert "run: " in capsys.readouterr().out
     info = json.loads((run / "config.json").read_text())

@@ -118,10 +118,10 @@ def test_an_implicit_head_acts_on_any_measure(
     averse = evaluate_json(path, capsys, "--risk", "cvar:0.1")
     assert averse["risk"] == "cvar:0.1" and averse["head"] == "implicit" and averse["policy_risk"] == "mean"
     assert averse["violations_pct"] == 0.0  # SAFE never moves, so never enters the risk region
-    # existing keys stay; the tail diagnostics are added; the test seed is not the training seed
-    for key in ("policy", "episodes", "seed", "algo", "return_avg", "return_cvar", "violations_pct", "sum_power"):
+    # the metric keys stay; the tail diagnostics are added; the test seed is not the training seed
+    for key in ("policy", "episodes", "eval_seed", "algo", "return_avg", "return_cvar", "violations_pct", "sum_power"):
         assert key in averse
-    assert averse["seed"] == 1_000_000_000 and averse["train_seed"] == 7
+    assert averse["eval_seed"] == 1_000_000_000 and averse["train_seed"] == 7 and "seed" not in averse
     assert averse["return_cvar_15"] == averse["return_cvar"]
     tail = [float(averse[f"return_cvar_{p}"]) for p in ("05", "15", "25")]  # type: ignore[arg-type]
     assert tail == sorted(tail)

@@ -39,8 +39,7 @@ def flags(dataset: Path, out: Path, *extra: str) -> list[str]:
         "--eval-episodes",
         "4",
         "--no-progress",
-        "--tensorboard",
-        "false",
+        "--no-tensorboard",
         *extra,
     ]
 

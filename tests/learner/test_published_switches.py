@@ -419,8 +419,8 @@ def test_the_switches_are_train_flags(
 ) -> None:
     run = tmp_path / "run"
     common = ["train", "--dataset", str(tiny_dataset_file), "--out", str(run), "--no-progress"]
-    flags = ["--epochs", "1", "--eval-episodes", "2", "--hidden", "[8]", "--tensorboard", "false"]
-    switches = ["--central-reward", "halved", "--optimizer-reset-per-batch", "true"]
+    flags = ["--epochs", "1", "--eval-episodes", "2", "--hidden", "[8]", "--no-tensorboard"]
+    switches = ["--central-reward", "halved", "--optimizer-reset-per-batch"]
     assert main([*common, "--algo", "ma-ccql", *flags, *switches]) == 0
     learner = json.loads((run / "config.json").read_text())["train"]["learner"]
     assert (learner["quantile_loss"], learner["central_reward"], learner["optimizer_reset_per_batch"]) == (

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from riskmarl.cli.common import override_report, print_overrides
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.data.dataset import printable
 from riskmarl.envs import EnvConfig, get_preset
@@ -43,7 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "(RUN/checkpoints/best.pt). Test episode b uses the environment seed SEED + b. The policy acts "
             "greedily on a risk measure of its return distribution: its own (the one it was trained for) unless "
             "--risk names another (deployment-time risk). Also printed: the CVaR of the return at 0.05, 0.15 and "
-            "0.25 (the tail of the test returns)."
+            "0.25 (the tail of the test returns). The seed of the test episodes is reported as eval_seed, the "
+            "policy's training seed (from its metadata) as train_seed. Environment overrides (e.g. --p-risk 0.5) "
+            "are named on stderr with the policy's own values, and in --json under overrides."
         ),
     )
     p.add_argument("path", metavar="PATH", help="run folder, policy file or checkpoint")
@@ -57,7 +60,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             f"paper-2uav ({max_test_episodes(get_preset('paper-2uav'), True):,} with --save-rollout)"
         ),
     )
-    p.add_argument("--seed", type=int, default=TEST_SEED, help=f"seed of test episode 0 (default {TEST_SEED})")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=TEST_SEED,
+        help=f"seed of test episode 0, reported as eval_seed (default {TEST_SEED})",
+    )
     p.add_argument(
         "--risk",
         metavar="SPEC",
@@ -71,7 +79,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "cannot represent is refused (exit 2) with the reason"
         ),
     )
-    p.add_argument("--json", action="store_true", help="print the metrics (with risk and head) as one JSON object")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print the metrics (with risk, head, eval_seed, train_seed and overrides) as one JSON object",
+    )
     p.add_argument(
         "--dataset",
         metavar="FILE",
@@ -84,11 +96,17 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--save-rollout",
         metavar="FILE.npz",
         help=(
-            "also save per-episode returns and every step's UAV cells (for trajectory plots) to FILE.npz "
+            "also save the per-episode returns, every step's UAV cells (for trajectory plots), actions and risk "
+            "flags, and the seed of test episode 0 (eval_seed) to FILE.npz "
             "(.npz is added when missing, as numpy does; the folder must exist; an existing file is replaced)"
         ),
     )
-    add_config_arguments(p, EnvConfig, "environment overrides (fields of EnvConfig; default: the policy's scenario)")
+    add_config_arguments(
+        p,
+        EnvConfig,
+        "environment overrides (fields of EnvConfig; default: the policy's scenario, whatever its values)",
+        show_defaults=False,
+    )
     p.set_defaults(func=run)
 
 
@@ -168,8 +186,10 @@ def run(args: argparse.Namespace) -> int:
     policy = policy_on_risk(policy, args.risk)
     overrides: dict[str, Any] = overrides_from_args(args, EnvConfig)
     env = policy.env_config.replace(**overrides) if overrides else policy.env_config
-    if env.n_uavs != policy.net.spec.n_agents or env.state_dim != policy.net.spec.in_dim or (
-        env.n_actions != policy.net.spec.n_actions
+    if (
+        env.n_uavs != policy.net.spec.n_agents
+        or env.state_dim != policy.net.spec.in_dim
+        or env.n_actions != policy.net.spec.n_actions
     ):
         raise ConfigError(
             f"environment overrides: the scenario has {env.n_uavs} UAVs, state dim {env.state_dim}, "
@@ -178,6 +198,8 @@ def run(args: argparse.Namespace) -> int:
         )
     target = rollout_target(args.save_rollout) if args.save_rollout else None
     dataset, worst = dataset_worst(args.dataset, source)
+    changed = override_report(overrides, policy.env_config, "policy")
+    print_overrides("evaluating", changed, "policy", "policy's scenario")
     result = rollout(policy, env, episodes=args.episodes, seed=args.seed, record_positions=target is not None)
     metrics = result.metrics()
     tail = result.tail_metrics(worst)
@@ -190,19 +212,22 @@ def run(args: argparse.Namespace) -> int:
                 positions=result.positions,
                 actions=result.actions,
                 in_risk_region=result.in_risk_region,
-                seed=np.int64(args.seed),
+                eval_seed=np.int64(args.seed),
             )
     info: dict[str, Any] = {
         "policy": str(source),
         "episodes": args.episodes,
-        "seed": args.seed,
+        "eval_seed": args.seed,
+        "train_seed": policy.meta.get("seed"),
         "risk": policy.risk,
         "head": policy.head,
         "policy_risk": own_risk,
+        "overrides": changed,
     }
-    # The policy's metadata; its training seed must not hide the test seed ``seed``.
+    # The rest of the policy's metadata (its ``seed`` is ``train_seed``, apart from ``eval_seed``).
     for key, value in policy.meta.items():
-        info["train_seed" if key == "seed" else f"meta_{key}" if key in info else key] = value
+        if key != "seed":
+            info[f"meta_{key}" if key in info else key] = value
     if target is not None:
         info["rollout_file"] = str(target)
     if dataset is not None:
@@ -210,12 +235,19 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({**info, **metrics, **tail}, indent=2, default=str))
         return 0
-    shown = {k: v for k, v in policy.meta.items() if isinstance(v, str | int | float) and len(str(v)) <= 80}
+    shown = {
+        "train_seed" if k == "seed" else k: v
+        for k, v in policy.meta.items()
+        if isinstance(v, str | int | float) and len(str(v)) <= 80
+    }
     details = ", ".join(f"{printable(k)} {printable(v)}" for k, v in shown.items())
     print(f"policy: {source} ({details or 'no metadata'})")
     own = "its own measure" if policy.risk == own_risk else f"its own: {own_risk}"
     print(f"risk: {policy.risk} ({own}); head: {head_text(policy)}")
-    print(f"{args.episodes} test episodes, seeds {args.seed} .. {args.seed + args.episodes - 1}")
+    print(
+        f"{args.episodes} test episodes, eval_seed {args.seed} (environment seeds {args.seed} .. "
+        f"{args.seed + args.episodes - 1})"
+    )
     labels = {
         "return_avg": "average return / 1000",
         "return_cvar": "CVaR_0.15 of the return / 1000",

@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import re
+import shlex
 import sys
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 from riskmarl.algos import ALGORITHMS, LearnerConfig, get_algorithm
+from riskmarl.cli.common import add_config_file
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.learner import DivergenceWarning, TrainConfig, train
+from riskmarl.runfolder import CLI_OPTIONS, POLICY_FILE, refusals_name
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -25,7 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "Train one of the paper's offline MARL algorithms on an offline dataset. Every epoch is one "
             "pass over the shuffled dataset followed by a greedy evaluation on fixed test episodes of "
             "the dataset's scenario. The run folder receives config.json, metrics.csv, checkpoints/, "
-            "policy.pt, summary.json (and TensorBoard events). See docs/training.md."
+            "policy.pt, summary.json (and TensorBoard events). At the end it prints the final and the best "
+            "epoch's test metrics (returns divided by 1000), where the run folder and the policy file are, and "
+            "the training and evaluation time; --json prints summary.json instead. See docs/training.md."
         ),
     )
     p.add_argument("--algo", required=True, help=f"algorithm preset; known: {', '.join(ALGORITHMS)}")
@@ -39,22 +43,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="replace the run in --out (only files riskmarl wrote; a folder that is not a run is refused)",
     )
     p.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
+    p.add_argument("--json", action="store_true", help="print the run's summary (summary.json) as JSON instead")
+    add_config_arguments(p, TrainConfig, "training (fields of TrainConfig)", exclude=("algo", "dataset", "learner"))
     add_config_arguments(
-        p, TrainConfig, "training (fields of TrainConfig)", exclude=("algo", "dataset", "learner")
+        p,
+        LearnerConfig,
+        "learner overrides (fields of LearnerConfig; defaults: the preset's, see `riskmarl algos`)",
+        show_defaults=False,
     )
-    add_config_arguments(
-        p, LearnerConfig, "learner overrides (fields of LearnerConfig; defaults: the preset's, see `riskmarl algos`)"
-    )
-    _preset_defaults_in_help(p)
     p.set_defaults(func=run)
-
-
-def _preset_defaults_in_help(parser: argparse.ArgumentParser) -> None:
-    """The learner flags default to the chosen preset's values, not to LearnerConfig's: say so."""
-    names = {f.name for f in dataclasses.fields(LearnerConfig)}
-    for action in parser._actions:
-        if action.dest in names and action.help:
-            action.help = re.sub(r" \(default [^()]*\)$", "", action.help)
+    add_config_file(p, "train", {"train": ("algo", "dataset", "out", TrainConfig), "learner": (LearnerConfig,)})
 
 
 @contextmanager
@@ -80,17 +78,56 @@ def run(args: argparse.Namespace) -> int:
     train_fields = overrides_from_args(args, TrainConfig)
     train_fields = {k: v for k, v in train_fields.items() if k not in ("algo", "dataset", "learner")}
     config = TrainConfig(algo=algo.name, dataset=args.dataset, learner=learner, **train_fields)
-    with _divergence_warnings_as_lines():
+    with _divergence_warnings_as_lines(), refusals_name(CLI_OPTIONS):
         summary = train(config, args.out, resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
-    final, best = summary["final"], summary["best"]
-    print(f"run: {summary['out_dir']} ({summary['algo']}, seed {summary['seed']}, {summary['epochs']} epochs)")
-    for label, row in (("final", final), ("best", best)):
-        if row:
-            print(
-                f"{label:>5} (epoch {row['epoch']}): return {row['return_avg']:.4f}, "
-                f"CVaR_0.15 {row['return_cvar']:.4f}, violations {row['violations_pct']:.2f} %, "
-                f"mean AoI {row['mean_aoi']:.2f}, sum power {row['sum_power_w']:.4g} W"
-            )
-    totals = {k: round(summary[k], 3) for k in ("train_s_total", "eval_s_total")}
-    print(json.dumps(totals))
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(summary_text(summary))
     return 0
+
+
+#: The columns of the readable summary: label, metrics row key, format.
+SUMMARY_COLUMNS = (
+    ("return / 1000", "return_avg", "{:.4f}"),
+    ("CVaR_0.15 / 1000", "return_cvar", "{:.4f}"),
+    ("violations", "violations_pct", "{:.2f} %"),
+    ("mean AoI", "mean_aoi", "{:.2f}"),
+    ("sum power", "sum_power_w", "{:.4g} W"),
+)
+
+
+def _seconds(value: float) -> str:
+    return f"{value:.1f} s" if value >= 1 else f"{value:.3f} s"
+
+
+def summary_text(summary: dict[str, Any]) -> str:
+    """The end of ``riskmarl train``: the final and the best epoch's test metrics (returns divided by
+    1000, as the paper reports them), the run folder, the policy file and the time spent."""
+    folder = Path(summary["out_dir"])
+    epochs = summary["epochs"]
+    lines = [
+        f"run: {summary['algo']} ({summary['paper_name']}), seed {summary['seed']}, {epochs} epochs on "
+        f"{summary['dataset']}"
+    ]
+    rows: list[tuple[str, dict[str, Any]]] = []
+    if summary["final"]:
+        rows.append((f"final (epoch {summary['final']['epoch']})", summary["final"]))
+    if summary["best"]:
+        rows.append((f"best (epoch {summary['best']['epoch']}, highest {summary['select_by']})", summary["best"]))
+    if rows:
+        cells = [[fmt.format(row[key]) for _, key, fmt in SUMMARY_COLUMNS] for _, row in rows]
+        first = max(len(label) for label, _ in rows)
+        widths = [max(len(head), *(len(c[i]) for c in cells)) for i, (head, _, _) in enumerate(SUMMARY_COLUMNS)]
+        head = "  ".join(h.rjust(w) for (h, _, _), w in zip(SUMMARY_COLUMNS, widths, strict=True))
+        lines.append(f"  {'test metrics':<{first}}  {head}")
+        for (label, _), values in zip(rows, cells, strict=True):
+            lines.append(f"  {label:<{first}}  " + "  ".join(v.rjust(w) for v, w in zip(values, widths, strict=True)))
+    lines += [
+        f"run folder: {folder} (config.json, metrics.csv, summary.json, checkpoints/last.pt and best.pt)",
+        f"policy:     {folder / POLICY_FILE} (the final epoch's greedy policy; "
+        f"`riskmarl evaluate {shlex.quote(str(folder))}` scores it)",
+        f"time:       training {_seconds(summary['train_s_total'])}, evaluation {_seconds(summary['eval_s_total'])} "
+        f"over {epochs} epochs",
+    ]
+    return "\n".join(lines)

@@ -6,7 +6,9 @@ Definitions (the paper's, see ``docs/datasets.md``):
   ``test_reward`` (the paper's test-return quantity ``-mean AoI - (lambda sum P + penalties) / I``)
   divided by 1000, as the paper's figures and Table III report it; the card gives its mean, its
   CVaR_0.15 (the mean of the worst ``ceil(0.15 n)`` of the ``n`` episode returns), min and max.
-  The same statistics of the team reward (what the learners train on) are under ``team_return``.
+  The same statistics of the team reward (what the learners train on, not what the paper reports)
+  are under ``team_return``. Both keep their JSON keys; each also carries a ``label`` (the text
+  card's: :data:`TEST_RETURN_LABEL`, :data:`TEAM_RETURN_LABEL`) and a ``description``.
 - **violation rate**: the share of steps at which at least one UAV is in the risk region.
 - **action coverage**: the share of the ``n_actions ** I`` joint actions that occur at least once;
   ``per_agent`` gives each UAV's share of its ``n_actions`` actions.
@@ -27,6 +29,9 @@ from riskmarl.data.dataset import OfflineDataset, printable
 
 #: The CVaR level of the card (the paper's Table III).
 CARD_CVAR_LEVEL = 0.15
+#: The card's names of its two returns: the one the paper reports, and the training reward's.
+TEST_RETURN_LABEL = "test return (the paper's)"
+TEAM_RETURN_LABEL = "team return (training reward)"
 
 
 def cvar(values: np.ndarray, level: float = CARD_CVAR_LEVEL) -> float:
@@ -94,8 +99,18 @@ def dataset_card(ds: OfflineDataset) -> dict[str, Any]:
         "source": meta.get("source"),
         "seed": meta.get("seed"),
         "package_version": meta.get("package_version"),
-        "behaviour_return": {"units": "episode sum of test_reward / 1000 (the paper's)", **_stats(test_returns)},
-        "team_return": {"units": "episode sum of rewards / 1000", **_stats(team_returns)},
+        "behaviour_return": {
+            "label": TEST_RETURN_LABEL,
+            "description": "the return the paper's figures and Table III report, of the behaviour policy",
+            "units": "episode sum of test_reward / 1000 (the paper's)",
+            **_stats(test_returns),
+        },
+        "team_return": {
+            "label": TEAM_RETURN_LABEL,
+            "description": "the return of the reward the learners train on (not the paper's reported return)",
+            "units": "episode sum of rewards / 1000",
+            **_stats(team_returns),
+        },
         "violation_rate": float(ds.infos["in_risk_region"].any(axis=1).mean()),
         "risk_event_rate": float(ds.infos["risk_event"].any(axis=1).mean()),
         "mean_aoi": float(ds.infos["mean_aoi"].mean()),
@@ -123,6 +138,7 @@ def format_card(card: dict[str, Any], title: str = "dataset") -> str:
     sl = card.get("slice") or {}
     sl = sl if isinstance(sl, dict) else {}
     beh = card["behaviour"]
+    width = max(len(TEST_RETURN_LABEL), len(TEAM_RETURN_LABEL))
     lines = [
         f"{printable(title, 4096)}",
         f"  scenario        {sc['n_uavs']} UAVs, {sc['n_devices']} devices, state_dim {sc['state_dim']}, "
@@ -146,10 +162,13 @@ def format_card(card: dict[str, Any], title: str = "dataset") -> str:
     lines += [
         f"  transitions     {card['transitions']}",
         f"  episodes        {card['episodes']['complete']} complete, {card['episodes']['partial']} partial",
-        f"  test return     mean {ret['mean']:.4f}   CVaR_0.15 {ret['cvar_0.15']:.4f}   "
-        f"min {ret['min']:.4f}   max {ret['max']:.4f}   (episode sum of test_reward / 1000)",
-        f"  team return     mean {team['mean']:.4f}   CVaR_0.15 {team['cvar_0.15']:.4f}   "
-        f"min {team['min']:.4f}   max {team['max']:.4f}   (episode sum of rewards / 1000)",
+        f"  returns / 1000  over the {card['episodes']['complete']} complete episodes: episode sums of "
+        "test_reward (the paper's) and of rewards (training)",
+        *(
+            f"    {label:<{width}}  mean {r['mean']:.4f}   CVaR_0.15 {r['cvar_0.15']:.4f}   "
+            f"min {r['min']:.4f}   max {r['max']:.4f}"
+            for label, r in ((TEST_RETURN_LABEL, ret), (TEAM_RETURN_LABEL, team))
+        ),
         f"  violation rate  {100 * card['violation_rate']:.2f} % of steps with a UAV in the risk region "
         f"({100 * card['risk_event_rate']:.2f} % with a risk event)",
         f"  mean AoI        {card['mean_aoi']:.3f}   mean lambda*sum P {card['mean_sum_power']:.4f}",
@@ -196,6 +215,8 @@ def _source_lines(source: Any) -> list[str]:
 
 __all__ = [
     "CARD_CVAR_LEVEL",
+    "TEAM_RETURN_LABEL",
+    "TEST_RETURN_LABEL",
     "complete_episode_returns",
     "cvar",
     "dataset_card",

@@ -4,11 +4,17 @@ Every cell with a folder under ``DIR/runs`` is read (its ``cell.json`` and final
 that differ only in their training seed form a group, and each group gets the mean and the 95 %
 bootstrap interval (:mod:`riskmarl.experiments.aggregate`) of every metric over its finished
 seeds. Written to ``DIR/summary.csv`` and ``DIR/summary.md``.
+
+The groups are sorted by their key columns (algorithm first, then the swept parameters by name)
+in natural order (:func:`natural_key`): numbers by value (100, 500, 1000, not 100, 1000, 500 as
+text), and a name before its extensions (``ma-ccqr`` before ``ma-ccqr-cvar`` and ``ma-ccqr-iqn``).
 """
 
 from __future__ import annotations
 
+import math
 import os
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -66,6 +72,7 @@ def summarize(
                     "seeds_failed": sum(r["status"] == "failed" for r in members),
                 }
             )
+    summary.sort(key=lambda srow: tuple(natural_key(srow.get(k, "")) for k in keys))
     write_csv(out / "summary.csv", summary)
     columns = [*keys, "n", *metrics, "failed"]
     md_rows = []
@@ -84,4 +91,32 @@ def summarize(
     return summary, text
 
 
-__all__ = ["DEFAULT_METRICS", "summarize"]
+def natural_key(value: Any) -> tuple[Any, ...]:
+    """A sort key of a table cell: numbers (or text that reads as one) by value first, then text
+    in natural order, then empty cells (a parameter a group lacks).
+
+    Text is compared by its parts between ``-``, ``_``, ``.``, ``=`` and spaces, so that a name
+    sorts before its extensions (``ma-ccqr`` < ``ma-ccqr-cvar`` < ``ma-ccqr-iqn``), and a run of
+    digits in a part by its value (``p9`` < ``p10``).
+    """
+    if value is None or value == "":
+        return (2,)
+    if not isinstance(value, bool) and isinstance(value, int | float):
+        return (0, float(value)) if not math.isnan(value) else (2,)
+    text = str(value)
+    try:
+        number = float(text)
+    except ValueError:
+        pass
+    else:
+        if math.isfinite(number):
+            return (0, number)
+    parts = [p for p in re.split(r"[-_.=\s]+", text.casefold()) if p]
+    return (
+        1,
+        tuple(tuple((0, int(c), "") if c.isdigit() else (1, 0, c) for c in re.findall(r"\d+|\D+", p)) for p in parts),
+        text,
+    )
+
+
+__all__ = ["DEFAULT_METRICS", "natural_key", "summarize"]
