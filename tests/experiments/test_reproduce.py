@@ -65,7 +65,8 @@ def test_reproduce_table3_and_fig6_quick(
     assert rows[0]["n"] == "1" and all(r["n"] == "2" for r in rows[1:])
     # 5 algorithms x 2 seeds + the online row, all on one dataset.
     assert len(list((out / "runs").iterdir())) == 11
-    assert len([p for p in (out / "datasets").iterdir() if p.is_dir()]) == 1
+    assert len(list((out / "datasets").glob("*/key.json"))) == 1
+    assert len(list((out / "datasets" / "experience").glob("*/key.json"))) == 1  # the run it is cut from
 
     assert main(["reproduce", "fig6", "--out", str(out), *TINY]) == 0
     md = (out / "report.md").read_text()

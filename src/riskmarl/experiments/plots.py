@@ -4,7 +4,10 @@ Each ``*_figure`` function only draws: it returns a :class:`~matplotlib.figure.F
 nothing. :func:`save` writes a figure twice, as ``<stem>.png`` (150 dpi) and ``<stem>.pdf``, each
 atomically (:func:`riskmarl.io.atomic_path`); ``plot_*`` draw and save. Curves show the mean over
 seeds as a line and the 95 % bootstrap band (:mod:`riskmarl.experiments.aggregate`) as a shaded
-area; trade-off points show the mean with the interval as error bars. The tail diagnostics draw the
+area; trade-off points show the mean with the interval as error bars, and so do the per-algorithm
+estimates beside the paper's values (:func:`interval_figure`, Table III). Fig. 6's trajectories
+(:func:`trajectories_figure`) and the filmstrips of episodes (:mod:`riskmarl.envs.animate`) share
+the environment's colours and axis labels. The tail diagnostics draw the
 empirical CDF of pooled test-episode returns (:func:`ecdf_figure`) and heatmaps of the share of
 visits per cell with the risk region outlined (:func:`visits_figure`). Colours and line styles come
 from the algorithms' presets (:func:`riskmarl.experiments.groups.plot_family`).
@@ -21,9 +24,11 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
-from matplotlib.patches import Rectangle
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch, Rectangle
 
 from riskmarl.envs import EnvConfig
+from riskmarl.envs.animate import RISK_FACE, UAV_HEX, cell_axis_labels
 from riskmarl.experiments.aggregate import Curve, Estimate, ecdf
 from riskmarl.experiments.groups import centralised, plot_family
 from riskmarl.io import atomic_path
@@ -39,7 +44,8 @@ FAMILY_COLOURS = {
     "iqn": "#9467bd",
     "online": "#000000",
 }
-UAV_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2")
+#: The UAVs' colours: those of the environment's own pictures (:mod:`riskmarl.envs.animate`).
+UAV_COLOURS = UAV_HEX
 
 
 def style_of(algo: str) -> dict[str, object]:
@@ -179,15 +185,17 @@ class TrajectoryPanel:
 
 def trajectories_figure(config: EnvConfig, panels: Sequence[TrajectoryPanel], suptitle: str = "") -> Figure:
     """The grid with the risk region shaded, devices as crosses and each UAV's path (start: circle,
-    end: square), one axes per panel."""
-    fig = Figure(figsize=(4.8 * len(panels), 4.9))
+    end: square), one axes per panel; axes in cell indices (the cell side L_c in the x label), and
+    a legend of the devices, the UAVs, the risk region and the start and end markers."""
+    fig = Figure(figsize=(4.8 * len(panels), 5.3))
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
     g = config.grid_size
+    xlabel, ylabel = cell_axis_labels(config)
     for ax, panel in zip(axes, panels, strict=True):
         pos = np.asarray(panel.positions)
         assert pos.ndim == 3 and pos.shape[1:] == (config.n_uavs, 2), pos.shape  # [T + 1, I, 2]
         for x, y in config.risk_cells:
-            ax.add_patch(Rectangle((x - 0.5, y - 0.5), 1, 1, color="#f4b6b6", linewidth=0, zorder=0))
+            ax.add_patch(Rectangle((x - 0.5, y - 0.5), 1, 1, color=RISK_FACE, linewidth=0, zorder=0))
         dev = np.asarray(config.devices)
         ax.scatter(dev[:, 0], dev[:, 1], marker="x", s=60, color="black", zorder=3, label="devices")
         for i in range(config.n_uavs):
@@ -205,7 +213,15 @@ def trajectories_figure(config: EnvConfig, panels: Sequence[TrajectoryPanel], su
         ax.set_aspect("equal")
         ax.grid(True, alpha=0.3)
         ax.set_title(panel.title, fontsize=10)
-        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=config.n_uavs + 1)
+        ax.set_xlabel(xlabel, fontsize=8)
+        ax.set_ylabel(ylabel, fontsize=8)
+        handles, _ = ax.get_legend_handles_labels()
+        handles += [
+            Patch(facecolor=RISK_FACE, edgecolor="none", label="risk region"),
+            Line2D([], [], marker="o", color="#555555", linestyle="none", markersize=7, label="start"),
+            Line2D([], [], marker="s", color="#555555", linestyle="none", markersize=7, label="end"),
+        ]
+        ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3)
     if suptitle:
         fig.suptitle(suptitle, fontsize=11)
     return fig
@@ -216,6 +232,79 @@ def plot_trajectories(
 ) -> list[Path]:
     """:func:`trajectories_figure`, saved as ``stem.png`` and ``stem.pdf``."""
     return save(trajectories_figure(config, panels, suptitle), stem)
+
+
+@dataclass(frozen=True)
+class IntervalRow:
+    """One algorithm in a panel of :func:`interval_figure`: our estimate over seeds, and a
+    reference value beside it (the paper's; None: none)."""
+
+    algo: str
+    label: str
+    estimate: Estimate
+    reference: float | None = None
+
+
+@dataclass(frozen=True)
+class IntervalPanel:
+    """One metric of :func:`interval_figure`."""
+
+    title: str
+    xlabel: str
+    rows: Sequence[IntervalRow]
+
+
+def interval_figure(panels: Sequence[IntervalPanel], reference_label: str = "paper", suptitle: str = "") -> Figure:
+    """One axes per metric, side by side, one row per algorithm (top down, in the order given,
+    named on the left): our mean as a dot in the algorithm's colour with its 95 % interval as a
+    horizontal error bar (none for a single seed), and the reference value as a hollow black
+    diamond. An algorithm without a finished run has an empty row."""
+    n_rows = max((len(p.rows) for p in panels), default=1)
+    fig = Figure(figsize=(3.4 * len(panels) + 1.4, 0.42 * n_rows + 1.5), layout="constrained")
+    axes = fig.subplots(1, len(panels), squeeze=False, sharey=True)[0]
+    for ax, panel in zip(axes, panels, strict=True):
+        for k, row in enumerate(panel.rows):
+            y = n_rows - 1 - k
+            est = row.estimate
+            if est.n and not math.isnan(est.mean):
+                spread = est.n >= 2 and not (math.isnan(est.low) or math.isnan(est.high))
+                xerr = np.array([[est.mean - est.low], [est.high - est.mean]]) if spread else None
+                colour = style_of(row.algo)["color"]
+                ax.errorbar([est.mean], [y], xerr=xerr, fmt="o", color=colour, markersize=6, capsize=3, zorder=3)
+            if row.reference is not None:
+                ax.plot(
+                    [row.reference],
+                    [y],
+                    marker="D",
+                    markersize=7,
+                    markerfacecolor="none",
+                    markeredgecolor="black",
+                    linestyle="none",
+                    zorder=4,
+                )
+        ax.set_title(panel.title, fontsize=10)
+        ax.set_xlabel(panel.xlabel, fontsize=8)
+        ax.grid(True, axis="x", alpha=0.3)
+        ax.set_ylim(-0.6, n_rows - 0.4)
+    first = panels[0].rows if panels else []
+    axes[0].set_yticks([n_rows - 1 - k for k in range(len(first))], [r.label for r in first], fontsize=8)
+    handles = [
+        Line2D([], [], marker="o", color="#555555", markersize=6, label="ours: mean over seeds, 95 % interval"),
+        Line2D(
+            [],
+            [],
+            marker="D",
+            markerfacecolor="none",
+            markeredgecolor="black",
+            linestyle="none",
+            markersize=7,
+            label=reference_label,
+        ),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=8, frameon=False)
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=11)
+    return fig
 
 
 @dataclass(frozen=True)
@@ -329,12 +418,15 @@ __all__ = [
     "FIGURE_SUFFIXES",
     "CurvePanel",
     "EcdfPanel",
+    "IntervalPanel",
+    "IntervalRow",
     "TradeoffPoint",
     "TrajectoryPanel",
     "VisitPanel",
     "curves_figure",
     "ecdf_figure",
     "figure_paths",
+    "interval_figure",
     "plot_curves",
     "plot_tradeoff",
     "plot_trajectories",

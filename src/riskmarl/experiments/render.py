@@ -6,7 +6,8 @@ what the report shows: Markdown blocks
 (:mod:`riskmarl.experiments.report`) and *artifacts*, the content of the files beside the report
 (a figure, a table as CSV rows or Markdown text). It runs no rollout, trains nothing and writes
 nothing: :mod:`riskmarl.experiments.writer` writes the artifacts and the report. Rendering the
-same folder twice gives the same report.
+same folder twice gives the same report. (Fig. 6's filmstrips step the environment through the
+actions ``trajectory.npz`` recorded, :func:`riskmarl.envs.animate.replay`: no policy is run.)
 
 Every renderer ends its section with the *tail diagnostics* (:func:`tail_section`), since the
 paper's claims are about the tail of the returns and a table of means hides it: a table of CVaR at
@@ -44,12 +45,15 @@ from riskmarl.experiments.paper import PAPER_CLAIMS, PAPER_TABLE3
 from riskmarl.experiments.plots import (
     CurvePanel,
     EcdfPanel,
+    IntervalPanel,
+    IntervalRow,
     TradeoffPoint,
     TrajectoryPanel,
     VisitPanel,
     curves_figure,
     ecdf_figure,
     figure_paths,
+    interval_figure,
     tradeoff_figure,
     trajectories_figure,
     visits_figure,
@@ -58,6 +62,7 @@ from riskmarl.experiments.registry import EXPERIMENT_DEFS, EXPERIMENTS, Experime
 from riskmarl.experiments.spec import BEHAVIOUR_ALGO, CellSpec
 from riskmarl.experiments.sweep import table_rows
 from riskmarl.experiments.tails import (
+    STUCK_KEY,
     TAIL_CVAR_KEYS,
     TAIL_LABELS,
     WORSE_KEY,
@@ -361,8 +366,8 @@ def _summary_table(
     columns = [
         "algorithm",
         *extra_keys,
-        "average return",
-        "CVaR_0.15 return",
+        "average return / 1000",
+        "CVaR_0.15 return / 1000",
         "violations %",
         "sum-AoI",
         "sum-power (W)",
@@ -602,29 +607,69 @@ def render_tradeoff(ctx: Context) -> Rendered:
     )
 
 
+def _filmstrip(ctx: Context, cell: CellSpec, data: Any, positions: np.ndarray) -> tuple[rp.Image, FigureArtifact] | str:
+    """The filmstrip of a seed-0 cell's recorded episode (``trajectory.npz``), replayed from its
+    recorded actions (:func:`riskmarl.envs.animate.replay`: the environment, not the policy, so no
+    rollout), or why there is none."""
+    from riskmarl.envs.animate import default_steps, filmstrip_figure, replay
+
+    label = _label(cell.algo)
+    if "actions" not in data.files:
+        return (
+            f"{label}: no filmstrip: its `{TRAJECTORY_FILE}` was recorded by an older version, without the actions; "
+            "delete the file and run the same command again to record it (without training again)"
+        )
+    seed = int(data["seed"]) if "seed" in data.files else None
+    episode = replay(cell.env_config(), seed, data["actions"]) if seed is not None else None
+    if episode is None or not np.array_equal(episode.positions, positions):
+        return (
+            f"{label}: no filmstrip: replaying the recorded actions of `{TRAJECTORY_FILE}` does not give its recorded "
+            "cells (a file of another version of the environment?); delete it and run the same command again"
+        )
+    steps = default_steps(episode.steps)
+    title = f"{ctx.exp.paper} (ours), {label} (seed 0): the first test episode (seed {seed})"
+    figure = filmstrip_figure([episode], steps, title=title, row_labels=[label])
+    caption = (
+        f"{ctx.exp.paper} (ours), {label}: the same episode as a filmstrip at steps {', '.join(map(str, steps))}, "
+        "replayed from the actions its cell recorded. Devices are shaded and numbered by their AoI; a line joins "
+        "each UAV to the device it serves at that step; a red star marks a UAV that draws the risk penalty at that "
+        f"step; each frame's header gives the return so far (the test return / 1000: the episode's is "
+        f"{episode.test_return:.4f}) and the risk events so far (`riskmarl render` draws any policy so, "
+        "docs/visualisation.md)."
+    )
+    return _figure(ctx, figure, caption, f"{ctx.folder}/{ctx.exp.name}_filmstrip_{cell.algo}")
+
+
 def render_trajectories(ctx: Context) -> Rendered:
     """Fig. 6: the first test episode of the seed-0 policies, as their cells recorded it
-    (``trajectory.npz``)."""
+    (``trajectory.npz``), and the same episodes as filmstrips (one per algorithm)."""
     from riskmarl.evaluate import TEST_SEED
 
     s = ctx.exp.settings(ctx.profile)[0]
     env = resolve(s.scenario, power_weight=s.power_weight, risk_penalty=s.risk_penalty)
     panels = []
     items = []
+    strips: list[tuple[rp.Image, FigureArtifact]] = []
+    notes: list[str] = []
     for algo in ctx.exp.algos:
         cell = next((c for c in ctx.cells if c.algo == algo and c.seed == 0), None)
         path = run_dir_of(ctx.out, cell) / TRAJECTORY_FILE if cell is not None else None
-        if path is None or not path.is_file():
+        if cell is None or path is None or not path.is_file():
             items.append(f"{_label(algo)}: no finished seed-0 policy")
             continue
         with np.load(path) as data:
             positions, in_risk = data["positions"], data["in_risk_region"]  # [T + 1, I, 2], [T, I]
+            strip = _filmstrip(ctx, cell, data, positions)
         steps_in = int(in_risk.any(axis=1).sum())
         panels.append(
             TrajectoryPanel(
                 f"{_label(algo)} (seed 0): {steps_in} of {in_risk.shape[0]} steps in the risk region", positions
             )
         )
+        if isinstance(strip, str):
+            notes.append(strip)
+        else:
+            strips.append(strip)
     blocks: list[rp.Block] = []
     artifacts: list[Artifact] = []
     if panels:
@@ -632,10 +677,16 @@ def render_trajectories(ctx: Context) -> Rendered:
             ctx,
             trajectories_figure(env, panels, suptitle=f"{ctx.exp.paper} (ours)"),
             f"{ctx.exp.paper} (ours): the first test episode (seed {TEST_SEED}) of "
-            "each seed-0 policy; shaded: risk region, crosses: devices, circle: start, square: end.",
+            "each seed-0 policy; shaded: risk region, crosses: devices, circle: start, square: end; axes in cells "
+            f"of L_c = {env.cell_size_m:g} m.",
         )
         blocks.append(image)
         artifacts.append(fig_artifact)
+    for strip_image, strip_artifact in strips:
+        blocks.append(strip_image)
+        artifacts.append(strip_artifact)
+    if notes:
+        blocks.append(rp.Bullets(notes))
     table, table_artifacts = _summary_table(ctx, [s])
     artifacts += table_artifacts
     blocks.append(table)
@@ -654,17 +705,48 @@ def render_trajectories(ctx: Context) -> Rendered:
     return Rendered(blocks + tail_blocks, artifacts + tail_artifacts, rp.markdown_table(table.columns, table.rows))
 
 
+#: The metrics of Table III, their labels (the column titles; returns in the paper's unit, / 1000)
+#: and their digits.
+TABLE3_METRICS = (
+    ("return_avg", "average return / 1000", 4),
+    ("return_cvar", "CVaR_0.15 return / 1000", 4),
+    ("violations_pct", "violations %", 2),
+)
+
+
+def _table3_image(ctx: Context, algos: Sequence[str], s: Setting) -> tuple[rp.Image, FigureArtifact]:
+    """Table III as a figure: per metric, our mean and 95 % interval per algorithm beside the paper's value."""
+    summary = ctx.summary()
+    xlabels = ("test return / 1000", "CVaR_0.15 of the test return / 1000", "% of test steps with a UAV in the region")
+    panels = [
+        IntervalPanel(
+            label,
+            xlabel,
+            [IntervalRow(a, _label(a), _est(_find(summary, a, s), metric), PAPER_TABLE3[a][k]) for a in algos],
+        )
+        for k, ((metric, label, _), xlabel) in enumerate(zip(TABLE3_METRICS, xlabels, strict=True))
+    ]
+    figure = interval_figure(panels, reference_label="the paper's Table III", suptitle=f"{ctx.exp.paper} (ours)")
+    caption = (
+        f"{ctx.exp.paper} (ours) as a figure: per algorithm, our mean over training seeds (dot) with its 95 % "
+        "bootstrap interval (bar; none for the one online MA-DQN behaviour policy) beside the paper's value "
+        "(hollow diamond). Returns are the test return divided by 1000, as in the paper."
+    )
+    return _figure(ctx, figure, caption)
+
+
 def render_table3(ctx: Context) -> Rendered:
-    """Table III: ours (mean ± CI over seeds) beside the paper's values, with the differences."""
+    """Table III: ours (mean ± CI over seeds) beside the paper's values, with the differences, and
+    the same as a figure (:func:`_table3_image`)."""
     s = ctx.exp.settings(ctx.profile)[0]
     summary = ctx.summary()
     algos = [BEHAVIOUR_ALGO, *ctx.exp.algos]
     columns = [
         "algorithm",
-        "average return",
+        "average return / 1000",
         "paper",
         "Δ",
-        "CVaR_0.15 return",
+        "CVaR_0.15 return / 1000",
         "paper",
         "Δ",
         "violations %",
@@ -674,14 +756,15 @@ def render_table3(ctx: Context) -> Rendered:
     ]
     md_rows: list[list[str]] = []
     csv_rows: list[dict[str, Any]] = []
-    diffs: list[str] = []
-    metrics = ("return_avg", "return_cvar", "violations_pct")
+    metrics = tuple(m for m, _, _ in TABLE3_METRICS)
+    inside: list[str] = []  # (algorithm, metric) pairs whose published value is inside our interval
+    assessed = 0
     for algo in algos:
         row = _find(summary, algo, s)
         paper = PAPER_TABLE3[algo]
         cells_md = [_label(algo)]
         record: dict[str, Any] = {"algorithm": _label(algo), "algo": algo, "n": row["n"] if row else 0}
-        for metric, published, digits in zip(metrics, paper, (4, 4, 2), strict=True):
+        for (metric, label, digits), published in zip(TABLE3_METRICS, paper, strict=True):
             est = _est(row, metric)
             delta = est.mean - published
             cells_md += [est.format(digits), f"{published:.{digits}f}", f"{delta:+.{digits}f}" if est.n else "n/a"]
@@ -694,14 +777,10 @@ def render_table3(ctx: Context) -> Rendered:
                     f"{metric}_diff": delta,
                 }
             )
-            if est.n:
-                inside = "inside" if est.contains(published) else "outside"
-                rel = 100.0 * delta / abs(published) if published else math.nan
-                ci = f"; the paper's value is {inside} our 95 % interval" if est.n >= 2 else ""
-                diffs.append(
-                    f"{_label(algo)}, {metric}: ours {est.mean:.4g}, paper {published:.4g}, "
-                    f"difference {delta:+.4g} ({rel:+.0f} % of the paper's){ci}"
-                )
+            if est.n >= 2:
+                assessed += 1
+                if est.contains(published):
+                    inside.append(f"{_label(algo)} {label.removesuffix(' / 1000')}")
         cells_md.append(str(record["n"]))
         md_rows.append(cells_md)
         csv_rows.append(record)
@@ -714,16 +793,23 @@ def render_table3(ctx: Context) -> Rendered:
         (a for a in algos if _find(summary, a, s)), key=lambda a: -_est(_find(summary, a, s), "return_avg").mean
     )
     paper_order = sorted(algos, key=lambda a: -PAPER_TABLE3[a][0])
+    image, fig_artifact = _table3_image(ctx, algos, s)
+    artifacts.append(fig_artifact)
+    agreement = (
+        f"The paper's value lies inside our 95 % interval for {len(inside)} of the {assessed} values with an "
+        "interval" + (f": {', '.join(inside)}." if inside else ".")
+    )
     blocks: list[rp.Block] = [
         rp.Table(
             columns,
             md_rows,
             caption="Table III, ours (mean ± half-width of the 95 % bootstrap interval over "
             "training seeds; the online MA-DQN row is the one behaviour policy that collected the dataset, "
-            "so it has no interval) beside the paper's values; Δ = ours - paper. Also in `table3/table3.csv`.",
+            "so it has no interval) beside the paper's values; Δ = ours - paper. Returns are the test return "
+            "divided by 1000, the paper's unit. Also in `table3/table3.csv`.",
         ),
-        rp.Para("Where our results differ from the paper's, and by how much:"),
-        rp.Bullets(diffs),
+        image,
+        rp.Para(agreement),
         rp.Para(
             "Ranking by average return, ours: "
             + " > ".join(_label(a) for a in ours_order)
@@ -839,13 +925,21 @@ def _worse_text(group: TailGroup) -> str:
     return f"{est.format(1)} of {'/'.join(map(str, episodes))}"
 
 
+def _stuck_text(group: TailGroup) -> str:
+    """``mean ± h`` percent of stuck test episodes (mean over seeds; n/a for tail evaluations
+    written before stuck episodes were counted)."""
+    est = group.estimate(STUCK_KEY)
+    return est.format(1) if est.n else "n/a"
+
+
 def _tail_table(
     ctx: Context, settings: Sequence[Setting], groups: dict[tuple[str, Setting], TailGroup]
 ) -> tuple[rp.Table, list[Artifact]]:
     """Per setting and algorithm: CVaR at 0.05 / 0.15 / 0.25 (mean ± CI over seeds), the episodes
     worse than the dataset's worst, the dataset's worst, n; also as CSV and Markdown files."""
     keys = _varying_keys(settings)
-    columns = ["algorithm", *keys, *(TAIL_LABELS[k] for k in (*TAIL_CVAR_KEYS, WORSE_KEY)), "dataset's worst", "n"]
+    labels = (TAIL_LABELS[k] for k in (*TAIL_CVAR_KEYS, WORSE_KEY, STUCK_KEY))
+    columns = ["algorithm", *keys, *labels, "dataset's worst", "n"]
     rows_md: list[list[str]] = []
     csv_rows: list[dict[str, Any]] = []
     for s in settings:
@@ -858,6 +952,7 @@ def _tail_table(
                     *(_setting_value(s, k) for k in keys),
                     *(group.estimate(k).format(4) for k in TAIL_CVAR_KEYS),
                     _worse_text(group),
+                    _stuck_text(group),
                     "n/a" if worst is None else f"{worst:.4f}",
                     str(group.n),
                 ]
@@ -871,7 +966,9 @@ def _tail_table(
         caption="Tail of the final policies' test returns (returns / 1000): CVaR_xi is the mean of the worst "
         "ceil(xi E) of the E test episodes; 'worse than the dataset's worst' counts the test episodes whose "
         "return is below the worst complete episode of the training dataset (n/a: the dataset holds no complete "
-        "episode, e.g. a slice shorter than one episode). Mean ± half-width of the 95 % "
+        "episode, e.g. a slice shorter than one episode); 'stuck episodes' is the share of test episodes in which "
+        "some UAV stays in one cell through the whole second half (docs/experiments.md, 'Stuck episodes'). "
+        "Mean ± half-width of the 95 % "
         f"bootstrap interval over training seeds; n = seeds with a tail evaluation. Also in `{stem}.csv`.",
     )
     return table, [
