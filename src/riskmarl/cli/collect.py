@@ -1,4 +1,5 @@
-"""``riskmarl collect``: run a behaviour policy and write an offline dataset file."""
+"""``riskmarl collect``: run a behaviour policy and write an offline dataset file, at a path
+(``--out``) or under a name in the local registry (``--name``, :mod:`riskmarl.data.registry`)."""
 
 from __future__ import annotations
 
@@ -6,16 +7,19 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from riskmarl.cli.common import add_scenario_arguments, scenario_from_args
+from riskmarl.cli.common import add_config_file, add_scenario_arguments, scenario_from_args
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.data import BEHAVIOURS, behaviour_policy_path, collect_dataset, dataset_card, format_card, load_dataset
 from riskmarl.data.collect import DEFAULT_EPSILON, MAX_COLLECT_BYTES, max_collect_episodes
 from riskmarl.data.online_dqn import OnlineDQNConfig
-from riskmarl.envs import get_preset
+from riskmarl.data.registry import dataset_root, parse_name, registered_path
+from riskmarl.envs import EnvConfig, get_preset
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import memory_text
 
 DQN_PREFIX = "dqn-"
+#: The keys of a config file's [collect] table (docs/config-files.md).
+COLLECT_KEYS = ("out", "name", "behaviour", "episodes", "fraction", "start", "seed", "policy", "epsilon")
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -28,10 +32,20 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "--behaviour online-dqn --episodes 300 --fraction 0.16 (or 0.06) --start 0.5. The same seed "
             "gives the same arrays, byte for byte. An existing dataset, or (online-dqn, replay) an existing "
             "behaviour policy file FILE.policy.pt beside it, is refused unless --overwrite is given; the dataset "
-            "is written first, the policy second, so a failure leaves neither new file. See docs/datasets.md."
+            "is written first, the policy second, so a failure leaves neither new file. With --name instead of "
+            "--out the dataset is stored in the local registry ($RISKMARL_DATASETS, default ~/.riskmarl/datasets) "
+            "and every command that reads a dataset file accepts the name. See docs/datasets.md."
         ),
     )
-    p.add_argument("--out", required=True, type=Path, help="dataset file to write (HDF5, e.g. data/d16.h5)")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--out", type=Path, help="dataset file to write (HDF5, e.g. data/d16.h5)")
+    where.add_argument(
+        "--name",
+        help=(
+            "store the dataset in the local registry under this name instead: NAMESPACE/NAME-vN, e.g. "
+            "paper-3uav/online-dqn-6pct-v0 (see `riskmarl dataset list`)"
+        ),
+    )
     p.add_argument(
         "--behaviour",
         choices=BEHAVIOURS,
@@ -78,32 +92,61 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--overwrite",
         action="store_true",
-        help="replace --out, and the behaviour policy file beside it (FILE.policy.pt), if they exist",
+        help=(
+            "replace --out, and the behaviour policy file beside it (FILE.policy.pt), if they exist; with --name, "
+            "replace the dataset registered under that name (and its behaviour policy)"
+        ),
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_scenario_arguments(p)
     add_config_arguments(p, OnlineDQNConfig, "online DQN behaviour policy (online-dqn and replay)", prefix=DQN_PREFIX)
     p.set_defaults(func=run)
+    add_config_file(
+        p, "collect", {"scenario": (EnvConfig,), "collect": COLLECT_KEYS, "dqn": ((OnlineDQNConfig, DQN_PREFIX),)}
+    )
+
+
+def _target(args: argparse.Namespace) -> tuple[Path, str | None]:
+    """The dataset file to write and, for ``--name``, the (validated) name; refuses existing files
+    without ``--overwrite``."""
+    name: str | None = None
+    if args.name is None:
+        out: Path = args.out
+        if out.is_dir():
+            raise ConfigError(f"--out: {out} is a folder; allowed: a file path such as {out / 'dataset.h5'}")
+        if out.exists() and not args.overwrite:
+            raise ConfigError(f"--out: {out} exists; allowed: a new path, or pass --overwrite")
+        flag, other = "--out", "a new --out path"
+    else:
+        name = str(parse_name(args.name, "--name"))
+        out = registered_path(name)
+        if out.parent.exists() and not out.parent.is_dir():
+            raise ConfigError(
+                f"--name: the dataset goes to the folder {out.parent}, which is a file; allowed: another name"
+            )
+        if out.is_dir():
+            raise ConfigError(f"--name: the dataset goes to {out}, which is a folder; allowed: another name")
+        if out.exists() and not args.overwrite:
+            raise ConfigError(
+                f"--name: {name} is already registered ({out}); allowed: a new name or version "
+                "(e.g. -v1), or pass --overwrite to replace it"
+            )
+        flag, other = "--name", "another name"
+    if args.behaviour in ("online-dqn", "replay"):
+        policy = behaviour_policy_path(out)
+        if policy.is_dir():
+            raise ConfigError(f"{flag}: the behaviour policy goes to {policy}, which is a folder; allowed: {other}")
+        if policy.exists() and not args.overwrite:
+            raise ConfigError(
+                f"{flag}: the behaviour policy file {policy} (saved beside the dataset) exists; allowed: {other}, "
+                "or pass --overwrite to replace it too"
+            )
+    return out, name
 
 
 def run(args: argparse.Namespace) -> int:
     env = scenario_from_args(args)
-    out: Path = args.out
-    if out.is_dir():
-        raise ConfigError(f"--out: {out} is a folder; allowed: a file path such as {out / 'dataset.h5'}")
-    if out.exists() and not args.overwrite:
-        raise ConfigError(f"--out: {out} exists; allowed: a new path, or pass --overwrite")
-    if args.behaviour in ("online-dqn", "replay"):
-        policy = behaviour_policy_path(out)
-        if policy.is_dir():
-            raise ConfigError(
-                f"--out: the behaviour policy goes to {policy}, which is a folder; allowed: another --out path"
-            )
-        if policy.exists() and not args.overwrite:
-            raise ConfigError(
-                f"--out: the behaviour policy file {policy} (saved beside the dataset) exists; allowed: a new "
-                "--out path, or pass --overwrite to replace it too"
-            )
+    out, name = _target(args)
     options: dict[str, Any] = {}
     dqn = overrides_from_args(args, OnlineDQNConfig, prefix=DQN_PREFIX)
     if args.behaviour in ("online-dqn", "replay"):
@@ -129,7 +172,12 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         **options,
     )
+    policy_path = behaviour_policy_path(path)
+    if name is not None and args.behaviour not in ("online-dqn", "replay"):
+        policy_path.unlink(missing_ok=True)  # a replaced entry's policy belongs to its old data
     print(format_card(dataset_card(load_dataset(path)), title=f"wrote {path}"))
     if args.behaviour in ("online-dqn", "replay"):
-        print(f"behaviour policy (MA-DQN online): {behaviour_policy_path(path)}")
+        print(f"behaviour policy (MA-DQN online): {policy_path}")
+    if name is not None:
+        print(f"registered as {name} (in {dataset_root()}); use the name wherever a dataset file is expected")
     return 0

@@ -1,11 +1,12 @@
-"""``riskmarl dataset info|check|import``: a dataset's card, its validation, and the import of the
-published code's CSV datasets."""
+"""``riskmarl dataset info|check|import|list``: a dataset's card, its validation, the import of the
+published code's CSV datasets, and the list of the named datasets (or of a sweep's dataset cache)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -13,17 +14,31 @@ from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.data import dataset_card, format_card, import_published_csv, load_dataset, save_dataset
 from riskmarl.data.dataset import TEXT_LIMIT, printable
 from riskmarl.data.published import IMPORT_FORMATS, PUBLISHED_CODE, REWARD_RTOL
+from riskmarl.data.registry import (
+    CACHE_RECORD,
+    ROOT_ENV,
+    cache_folder,
+    dataset_root,
+    flatten,
+    list_cache,
+    list_datasets,
+)
 from riskmarl.envs import PRESETS, EnvConfig, resolve
 from riskmarl.errors import ConfigError
+from riskmarl.evaluate import memory_text
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "dataset",
-        help="show a dataset's card (info), validate a dataset file (check), import a published-code CSV (import)",
+        help=(
+            "show a dataset's card (info), validate a dataset file (check), import a published-code CSV (import), "
+            "list the named datasets or a sweep's dataset cache (list)"
+        ),
         description=(
-            "Inspect offline dataset files written by `riskmarl collect` or `riskmarl dataset import`, and import "
-            "the published code's CSV datasets (see docs/datasets.md)."
+            "Inspect offline dataset files written by `riskmarl collect` or `riskmarl dataset import`, import "
+            "the published code's CSV datasets, and list the named datasets (see docs/datasets.md). FILE may be "
+            "a registered name (NAMESPACE/NAME-vN) wherever a dataset file is read."
         ),
     )
     actions = p.add_subparsers(dest="dataset_command", metavar="ACTION", required=True)
@@ -38,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "actions that occur). The file is validated first."
         ),
     )
-    info.add_argument("file", type=Path, help="dataset file (HDF5)")
+    info.add_argument("file", type=Path, help="dataset file (HDF5) or registered name")
     info.add_argument("--json", action="store_true", help="print the card as JSON")
     info.set_defaults(func=run_info)
 
@@ -52,13 +67,21 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "environment override) also check that the dataset was collected in that environment."
         ),
     )
-    check.add_argument("file", type=Path, help="dataset file (HDF5)")
+    check.add_argument("file", type=Path, help="dataset file (HDF5) or registered name")
     check.add_argument(
         "--scenario",
         default=None,
-        help=f"expected scenario preset; known: {', '.join(PRESETS)} (default: do not compare)",
+        help=(
+            f"expected scenario: a preset ({', '.join(PRESETS)}) or a scenario file FILE.toml (default: do not "
+            "compare; with environment overrides only: paper-2uav)"
+        ),
     )
-    add_config_arguments(check, EnvConfig, "expected environment overrides (fields of EnvConfig)")
+    add_config_arguments(
+        check,
+        EnvConfig,
+        "expected environment overrides (fields of EnvConfig; default: the --scenario preset's value)",
+        show_defaults=False,
+    )
     check.set_defaults(func=run_check)
 
     imp = actions.add_parser(
@@ -87,13 +110,40 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     imp.add_argument(
         "--scenario",
         required=True,
-        help=f"the scenario the file was produced in; known: {', '.join(PRESETS)} (the published 2-UAV "
-        "datasets: paper-2uav with their --risk-penalty)",
+        help=f"the scenario the file was produced in: a preset ({', '.join(PRESETS)}) or a scenario file "
+        "FILE.toml (the published 2-UAV datasets: paper-2uav with their --risk-penalty)",
     )
     imp.add_argument("--out", required=True, type=Path, help="dataset file to write (HDF5, e.g. data/pub.h5)")
     imp.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
-    add_config_arguments(imp, EnvConfig, "environment overrides (fields of EnvConfig)")
+    add_config_arguments(
+        imp,
+        EnvConfig,
+        "environment overrides (fields of EnvConfig; default: the --scenario preset's value)",
+        show_defaults=False,
+    )
     imp.set_defaults(func=run_import)
+
+    lst = actions.add_parser(
+        "list",
+        help="list the named datasets (or, with --cache, a sweep's dataset cache) with their card summaries",
+        description=(
+            "List the datasets registered by `riskmarl collect --name` in the local registry ($RISKMARL_DATASETS, "
+            "default ~/.riskmarl/datasets), one line each: name, scenario, behaviour (and slice: fraction from "
+            "start), transitions, complete episodes, the behaviour's test return / 1000 (mean and CVaR_0.15) and "
+            "the size on disk. With --cache DIR, list the hash-named entries of the dataset cache of a sweep or "
+            "reproduce output folder DIR (or of DIR/datasets itself) instead: each entry's hash, the parameters "
+            "its key.json records and the same summary."
+        ),
+    )
+    lst.add_argument(
+        "--cache",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="list this sweep / reproduce output folder's dataset cache (DIR/datasets/<hash>/) instead",
+    )
+    lst.add_argument("--json", action="store_true", help="print the list as JSON")
+    lst.set_defaults(func=run_list)
 
 
 def run_info(args: argparse.Namespace) -> int:
@@ -136,6 +186,112 @@ def run_import(args: argparse.Namespace) -> int:
         + f"; inferred {inferred['risk_events']} risk events in {inferred['rows_with_risk_events']} rows"
     )
     return 0
+
+
+#: Columns of `dataset list` after the first: (header, key of the summary).
+_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("SCENARIO", "scenario"),
+    ("BEHAVIOUR", "behaviour"),
+    ("TRANSITIONS", "transitions"),
+    ("EPISODES", "episodes"),
+    ("RETURN", "return_mean"),
+    ("CVaR_0.15", "return_cvar"),
+    ("SIZE", "size_bytes"),
+)
+
+
+def _cell(key: str, summary: dict[str, Any]) -> str:
+    value = summary.get(key)
+    if key == "size_bytes":
+        return memory_text(value or 0)
+    if key in ("return_mean", "return_cvar"):
+        return "n/a" if value is None or not math.isfinite(value) else f"{value:.4f}"
+    return printable(value, 60)
+
+
+def _table(first: str, entries: list[dict[str, Any]], key: str) -> list[str]:
+    """One aligned line per entry: ``first`` column (``entries[i][key]``), then :data:`_COLUMNS`;
+    an entry that did not load shows its error instead."""
+    rows = []
+    for entry in entries:
+        head = printable(entry[key], 120)
+        if "error" in entry:
+            rows.append([head, f"invalid: {printable(entry['error'], 400)}"])
+        else:
+            rows.append([head, *(_cell(k, entry) for _, k in _COLUMNS)])
+    header = [first, *(h for h, _ in _COLUMNS)]
+    full = [r for r in rows if len(r) == len(header)]
+    widths = [max(len(r[i]) for r in [header, *full]) for i in range(len(header))]
+    numeric = {i + 1 for i, (_, k) in enumerate(_COLUMNS) if k not in ("scenario", "behaviour")}
+
+    def line(cells: list[str]) -> str:
+        if len(cells) != len(header):
+            return f"{cells[0]:<{widths[0]}}  {cells[1]}"
+        return "  ".join(
+            c.rjust(w) if i in numeric else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths, strict=True))
+        ).rstrip()
+
+    return [line(header), *(line(r) for r in rows)]
+
+
+def run_list(args: argparse.Namespace) -> int:
+    if args.cache is not None:
+        return _list_cache(args)
+    root = dataset_root()
+    entries = list_datasets(root)
+    if args.json:
+        print(json.dumps(_json_ready({"root": str(root), "datasets": entries}), indent=2, sort_keys=True))
+        return 0
+    if not entries:
+        print(
+            f"no datasets registered in {printable(root, 4096)} (set by ${ROOT_ENV}); register one with "
+            "`riskmarl collect --name NAMESPACE/NAME-vN ...`"
+        )
+        return 0
+    print(f"{len(entries)} dataset{'s' if len(entries) != 1 else ''} in {printable(root, 4096)}:")
+    print("\n".join(_table("NAME", entries, "name")))
+    print("RETURN, CVaR_0.15: the behaviour's test return / 1000 over the complete episodes")
+    return 0
+
+
+def _list_cache(args: argparse.Namespace) -> int:
+    entries = list_cache(args.cache)
+    folder = cache_folder(args.cache)
+    if args.json:
+        print(json.dumps(_json_ready({"cache": str(folder), "entries": entries}), indent=2, sort_keys=True))
+        return 0
+    if not entries:
+        print(f"no cache entries in {printable(folder, 4096)} (no <hash>/{CACHE_RECORD})")
+        return 0
+    params = [flatten(e["record"]) if e.get("record") is not None else {} for e in entries]
+    shared = {k: v for k, v in params[0].items() if all(k in p and p[k] == v for p in params[1:])}
+    if len(entries) == 1:
+        shared = {}
+    print(f"{len(entries)} cache entr{'ies' if len(entries) != 1 else 'y'} in {printable(folder, 4096)}:")
+    print("\n".join(_table("HASH", entries, "hash")))
+    if shared:
+        print(f"parameters ({CACHE_RECORD}) shared by all {len(entries)} entries:")
+        print(_wrapped(shared))
+    for entry, own in zip(entries, params, strict=True):
+        rest = {k: v for k, v in own.items() if k not in shared}
+        label = "parameters" if not shared else "other parameters"
+        print(f"{printable(entry['hash'], 120)} {label} ({CACHE_RECORD}):")
+        print(_wrapped(rest) if rest else "    (none)")
+    print("RETURN, CVaR_0.15: the behaviour's test return / 1000 over the complete episodes")
+    return 0
+
+
+def _wrapped(params: dict[str, Any]) -> str:
+    """``key=value`` pairs (values as JSON), wrapped at 100 columns, indented by four spaces."""
+    items = [printable(f"{k}={json.dumps(_json_ready(v), separators=(',', ':'))}", 400) for k, v in params.items()]
+    return textwrap.fill(
+        "  ".join(items),
+        width=100,
+        initial_indent="    ",
+        subsequent_indent="    ",
+        break_long_words=False,
+        break_on_hyphens=False,
+    )
 
 
 def _flag(name: str, value: Any) -> str:

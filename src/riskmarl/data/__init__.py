@@ -16,6 +16,10 @@ Public API (``docs/datasets.md`` is the user guide):
 - :func:`import_published_csv` ``(source, scenario="paper-2uav", *, fmt="published-csv", **overrides)``:
   a published-code CSV dataset, every row checked against the scenario's model, as an
   :class:`OfflineDataset` (raises :class:`~riskmarl.errors.DatasetError` naming the first bad row).
+- Named datasets (:mod:`riskmarl.data.registry`): :func:`resolve_dataset` ``(text) -> Path`` (an
+  existing path, else a registered name ``NAMESPACE/NAME-vN``; :func:`load_dataset` calls it),
+  :func:`registered_path` ``(name)``, :func:`dataset_root` (``$RISKMARL_DATASETS`` or
+  ``~/.riskmarl/datasets``), :func:`list_datasets` and :func:`list_cache` ``(folder)`` (card summaries).
 """
 
 from riskmarl.data.card import dataset_card, format_card
@@ -23,6 +27,14 @@ from riskmarl.data.collect import BEHAVIOURS, behaviour_policy_path, collect_dat
 from riskmarl.data.dataset import OfflineDataset, arrays_sha256, load_dataset, printable, save_dataset
 from riskmarl.data.online_dqn import OnlineDQNConfig
 from riskmarl.data.published import import_published_csv
+from riskmarl.data.registry import (
+    dataset_root,
+    list_cache,
+    list_datasets,
+    registered_names,
+    registered_path,
+    resolve_dataset,
+)
 
 __all__ = [
     "BEHAVIOURS",
@@ -32,10 +44,16 @@ __all__ = [
     "behaviour_policy_path",
     "collect_dataset",
     "dataset_card",
+    "dataset_root",
     "format_card",
     "import_published_csv",
+    "list_cache",
+    "list_datasets",
     "load_dataset",
     "printable",
+    "registered_names",
+    "registered_path",
+    "resolve_dataset",
     "save_dataset",
     "slice_rows",
 ]

@@ -39,6 +39,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from riskmarl.data.registry import resolve_dataset
 from riskmarl.envs import EnvConfig
 from riskmarl.errors import DatasetError
 from riskmarl.io import atomic_path
@@ -351,9 +352,13 @@ def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | None = 
     Arrays must be stored in the file: external storage, virtual datasets and links (soft or to
     other files) are refused before any data is read. Any failure, including unreadable or
     truncated files, raises :class:`DatasetError` with one line ``FILE: FIELD: expected ..., found ...``.
+
+    ``path`` may also be the name of a registered dataset (``NAMESPACE/NAME-vN``, see
+    :mod:`riskmarl.data.registry`): an existing path wins, else the name's file is read.
     """
-    source = str(path)
-    path = Path(path)
+    given = os.fspath(path)
+    path = resolve_dataset(given)
+    source = given if path == Path(given) else str(path)
     if not path.is_file():
         raise _fail(source, "file", "an existing dataset file", "no such file")
     try:
