@@ -14,8 +14,9 @@ the cache collects the whole run once per distinct setting, as its *experience*
 same file as a direct ``collect_dataset(..., fraction=f, start=s)`` with the same seed would
 write (arrays, checksum and metadata); its ``key.json`` names the experience it was cut from.
 Other behaviours, and replacement collectors (``collect=...``, whose files the cache cannot cut),
-collect each dataset directly, as before. Folders of earlier versions (datasets without an
-experience) keep their keys and are used as they are.
+collect each dataset directly, as before. The keys include the collector's procedure version,
+so folders of an earlier procedure are never used; within one procedure, dataset folders written
+before experiences existed keep their keys and are used as they are.
 
 **Files and locks.** Everything is made in a temporary folder beside its final place
 (:func:`riskmarl.io.temporary_dir`, ``.<key>.<pid>-<random>.riskmarl-tmp/``) and published by a
