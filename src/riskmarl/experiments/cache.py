@@ -270,14 +270,8 @@ def ensure_experience(
         )
     base = Path(root) / EXPERIENCE_DIR
     key = experience_key(env_config, data)
-    found = cached_dataset_path(base, key)
-    if found is not None:
-        return found
-    with file_lock(base / f"{key}.lock"):
-        found = cached_dataset_path(base, key)  # another process may have finished meanwhile
-        if found is not None:
-            return found
-        remove_stale_temporaries(base)  # folders of collections whose process died
+
+    def build() -> None:
         record = {"kind": "experience", "env_config": env_config.to_dict(), "experience": experience_params(data)}
 
         def make(tmp: Path) -> Path:
@@ -286,7 +280,21 @@ def ensure_experience(
             return _collect(collect, env_config, tmp / DATASET_FILE, data, progress, progress_path, **args)
 
         _build(base, key, record, make)
+
+    return _cached_or_built(base, key, build)
+
+
+def _cached_or_built(base: Path, key: str, build: Callable[[], None]) -> Path:
+    """The cached dataset of ``key`` under ``base``; if there is none, ``build()`` runs first,
+    under the key's lock and only if no other process built it meanwhile (checked again inside
+    the lock), after the temporaries of dead collections are removed."""
     found = cached_dataset_path(base, key)
+    if found is None:
+        with file_lock(base / f"{key}.lock"):
+            if cached_dataset_path(base, key) is None:  # another process may have finished meanwhile
+                remove_stale_temporaries(base)  # folders of collections whose process died
+                build()
+        found = cached_dataset_path(base, key)
     assert found is not None
     return found
 
@@ -318,14 +326,8 @@ def ensure_dataset(
     every slice of it."""
     root = Path(root)
     key = dataset_key(env_config, data)
-    found = cached_dataset_path(root, key)
-    if found is not None:
-        return found
-    with file_lock(root / f"{key}.lock"):
-        found = cached_dataset_path(root, key)  # another process may have finished meanwhile
-        if found is not None:
-            return found
-        remove_stale_temporaries(root)  # folders of collections whose process died
+
+    def build() -> None:
         record: dict[str, Any] = {"env_config": env_config.to_dict(), "data": data.to_dict()}
         if shares_experience(data, collect):
             from riskmarl.data.collect import resolve_slice, slice_rows
@@ -347,9 +349,8 @@ def ensure_dataset(
                 return _collect(collect, env_config, tmp / DATASET_FILE, data, progress, progress_path, **args)
 
         _build(root, key, record, make)
-    found = cached_dataset_path(root, key)
-    assert found is not None
-    return found
+
+    return _cached_or_built(root, key, build)
 
 
 __all__ = [
