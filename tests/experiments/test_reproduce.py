@@ -94,7 +94,8 @@ def test_reproduce_all_quick(tmp_path: Path) -> None:
     assert main(["reproduce", "all", "--out", str(out), *TINY]) == 0
     check_report(out)
     stems = {p.stem for p in figure_files(out)}
-    assert stems == {"fig4", "fig5", "fig6", "fig7", "fig8", "frontier", "ablation"}
+    filmstrips = {"fig6_filmstrip_ma-ciqr", "fig6_filmstrip_ma-ciqr-cvar"}  # one per algorithm of Fig. 6
+    assert stems == {"fig4", "fig5", "fig6", "fig7", "fig8", "table3", "frontier", "ablation", *filmstrips}
     for name in EXPERIMENT_DEFS:
         assert (out / name / f"{name}.csv").is_file() and (out / name / f"{name}.md").is_file()
     # Shared cells ran once: the folder holds exactly the distinct cells of all experiments.
