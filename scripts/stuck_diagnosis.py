@@ -39,13 +39,17 @@ def main() -> None:
     low, high = observation_box(data.observations, data.next_observations)
     data_aoi_max = float(high[2 * i :].max())
     act = policy.actor()
-    for name, fn in (("as trained", act), ("states clipped to the dataset's range", lambda o: act(np.clip(o, low, high)))):
+    clipped = lambda o: act(np.clip(o, low, high))  # noqa: E731
+    for name, fn in (("as trained", act), ("states clipped to the dataset's range", clipped)):
         r = rollout(fn, env, episodes=args.episodes, seed=args.seed, record_positions=True)
         assert r.positions is not None
         ret = r.episode_returns()
+        cvar = empirical_cvar(ret, CVAR_LEVEL) / RETURN_SCALE
+        stuck = 100 * stuck_episodes(r.positions).mean()
+        below = 100 * np.mean(ret / RETURN_SCALE < -2.5)
         print(
-            f"{name}: average {ret.mean() / RETURN_SCALE:.3f}, CVaR_0.15 {empirical_cvar(ret, CVAR_LEVEL) / RETURN_SCALE:.3f}, "
-            f"stuck {100 * stuck_episodes(r.positions).mean():.1f} %, below -2.5 {100 * np.mean(ret / RETURN_SCALE < -2.5):.1f} %"
+            f"{name}: average {ret.mean() / RETURN_SCALE:.3f}, CVaR_0.15 {cvar:.3f}, "
+            f"stuck {stuck:.1f} %, below -2.5 {below:.1f} %"
         )
         if name != "as trained":
             continue
