@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from cli_helpers import error_line
 from riskmarl.cli import main
 from riskmarl.curves import curves_figure, learning_curves, plot_learning_curves
 from riskmarl.errors import CheckpointError, ConfigError
@@ -19,15 +20,6 @@ from riskmarl.io import write_metrics_csv
 from riskmarl.runfolder import METRICS_COLUMNS
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-
-def _error_line(capsys: pytest.CaptureFixture[str]) -> str:
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1, err
-    assert lines[0].startswith("riskmarl: error: ")
-    return lines[0]
 
 
 def _returns(seed: int, epochs: int) -> list[float]:
@@ -170,7 +162,7 @@ def test_cli_writes_the_default_path_and_prints_it(
 def test_unknown_metric_lists_the_columns(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     run = fake_run(tmp_path / "r", "ma-ccqr", 0)
     assert main(["plot", str(run), "--metric", "return_avgg", "--out", str(tmp_path / "x.png")]) == 2
-    line = _error_line(capsys)
+    line = error_line(capsys)
     assert "--metric: 'return_avgg' is not a numeric column" in line
     assert "allowed: loss, td_loss, cql_loss, return_avg, return_cvar" in line and "epoch," not in line
     assert not (tmp_path / "x.png").exists()
@@ -181,14 +173,14 @@ def test_unknown_metric_lists_the_columns(tmp_path: Path, capsys: pytest.Capture
 def test_missing_and_empty_runs_are_one_line_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "nothing").mkdir()
     assert main(["plot", str(tmp_path / "nothing")]) == 2
-    assert "no metrics.csv found" in _error_line(capsys)
+    assert "no metrics.csv found" in error_line(capsys)
     assert main(["plot", str(tmp_path / "absent")]) == 2
-    assert "no such file or folder" in _error_line(capsys)
+    assert "no such file or folder" in error_line(capsys)
     empty = tmp_path / "empty"
     empty.mkdir()
     (empty / "metrics.csv").write_text(",".join(METRICS_COLUMNS) + "\n")
     assert main(["plot", str(empty)]) == 2
-    assert "an empty run (no finished epoch yet)" in _error_line(capsys)
+    assert "an empty run (no finished epoch yet)" in error_line(capsys)
     with pytest.raises(CheckpointError, match="every run found is empty"):
         learning_curves([tmp_path])  # only the empty run is found under it
     sweep = fake_sweep(tmp_path / "sweep")  # its unfinished cell is skipped

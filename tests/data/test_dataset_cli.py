@@ -10,6 +10,7 @@ import h5py
 import pytest
 import torch
 
+from cli_helpers import error_line
 from riskmarl.cli import main
 from riskmarl.data import behaviour_policy_path, load_dataset
 
@@ -24,15 +25,6 @@ def collected(tmp_path_factory: pytest.TempPathFactory) -> Path:
     args = ["collect", "--scenario", "paper-2uav", "--risk-penalty", "300", "--fraction", "0.5", "--seed", "0"]
     assert main([*args, *SMALL, "--dqn-learning-starts", "50", "--out", str(out)]) == 0
     return out
-
-
-def _error_line(capsys: pytest.CaptureFixture[str]) -> str:
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1, err
-    assert lines[0].startswith("riskmarl: error: ")
-    return lines[0]
 
 
 def test_collect_writes_dataset_policy_and_card(collected: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -64,7 +56,7 @@ def test_check_ok_and_scenario(collected: Path, capsys: pytest.CaptureFixture[st
     assert main([*args, "--episode-length", "20"]) == 0
     assert "matches scenario paper-2uav" in capsys.readouterr().out
     assert main(["dataset", "check", str(collected), "--scenario", "paper-3uav"]) == 2
-    line = _error_line(capsys)
+    line = error_line(capsys)
     assert str(collected) in line and "env_config.n_uavs: expected 3, found 2" in line
 
 
@@ -72,7 +64,7 @@ def test_check_corrupted_files(collected: Path, tmp_path: Path, capsys: pytest.C
     truncated = tmp_path / "truncated.h5"
     truncated.write_bytes(collected.read_bytes()[:3000])
     assert main(["dataset", "check", str(truncated)]) == 2
-    assert str(truncated) in _error_line(capsys)
+    assert str(truncated) in error_line(capsys)
 
     flipped = tmp_path / "flipped.h5"
     shutil.copy(collected, flipped)
@@ -82,30 +74,30 @@ def test_check_corrupted_files(collected: Path, tmp_path: Path, capsys: pytest.C
     raw[offset] ^= 0x01  # action 2k <-> 2k + 1: still a valid action
     flipped.write_bytes(bytes(raw))
     assert main(["dataset", "check", str(flipped)]) == 2
-    assert "sha256" in _error_line(capsys)
+    assert "sha256" in error_line(capsys)
     assert main(["dataset", "info", str(flipped)]) == 2
-    assert "sha256" in _error_line(capsys)
+    assert "sha256" in error_line(capsys)
 
     missing = tmp_path / "missing.h5"
     shutil.copy(collected, missing)
     with h5py.File(missing, "a") as f:
         del f["rewards"]
     assert main(["dataset", "check", str(missing)]) == 2
-    assert "rewards: expected an array, found missing" in _error_line(capsys)
+    assert "rewards: expected an array, found missing" in error_line(capsys)
 
 
 def test_collect_flag_errors(collected: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["collect", "--out", str(collected), *SMALL]) == 2
-    assert "exists" in _error_line(capsys)
+    assert "exists" in error_line(capsys)
     out = str(tmp_path / "x.h5")
     assert main(["collect", "--out", out, "--fraction", "0.7", *SMALL]) == 2
-    assert "fraction + start <= 1" in _error_line(capsys)
+    assert "fraction + start <= 1" in error_line(capsys)
     assert main(["collect", "--out", out, "--behaviour", "expert", *SMALL]) == 2
-    assert "--policy" in _error_line(capsys)
+    assert "--policy" in error_line(capsys)
     assert main(["collect", "--out", out, "--behaviour", "random", "--dqn-lr", "0.1", *SMALL]) == 2
-    assert "only for online-dqn and replay" in _error_line(capsys)
+    assert "only for online-dqn and replay" in error_line(capsys)
     assert main(["collect", "--out", out, "--dqn-gamma", "2", *SMALL]) == 2
-    assert "gamma: 2.0 is out of range" in _error_line(capsys)
+    assert "gamma: 2.0 is out of range" in error_line(capsys)
     assert not Path(out).exists()
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from cli_helpers import error_line
 from riskmarl.cli import main
 from riskmarl.data import load_dataset, registered_names, registered_path, resolve_dataset
 from riskmarl.data.registry import DatasetName, dataset_root, dataset_source, list_cache, parse_name
@@ -20,15 +21,6 @@ torch.set_num_threads(1)
 
 #: A fast collection: 10 random episodes of 20 steps, all kept.
 RANDOM = ["--behaviour", "random", "--episode-length", "20", "--episodes", "10", "--fraction", "1", "--start", "0"]
-
-
-def _error_line(capsys: pytest.CaptureFixture[str]) -> str:
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1, err
-    assert lines[0].startswith("riskmarl: error: ")
-    return lines[0]
 
 
 @pytest.fixture
@@ -123,7 +115,7 @@ def test_unknown_name_lists_close_names(registry: Path, capsys: pytest.CaptureFi
         resolve_dataset("data/missing.h5")
     capsys.readouterr()
     assert main(["dataset", "info", "toy/random-v9"]) == 2
-    assert "close names: toy/random-v0" in _error_line(capsys)
+    assert "close names: toy/random-v0" in error_line(capsys)
 
 
 def test_overwrite_refused_without_the_flag(registry: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -131,7 +123,7 @@ def test_overwrite_refused_without_the_flag(registry: Path, capsys: pytest.Captu
     before = load_dataset("toy/random-v0").metadata["sha256"]
     capsys.readouterr()
     assert _collect("toy/random-v0", "--seed", "7") == 2
-    line = _error_line(capsys)
+    line = error_line(capsys)
     assert "--name: toy/random-v0 is already registered" in line and "--overwrite" in line
     assert load_dataset("toy/random-v0").metadata["sha256"] == before
     assert _collect("toy/random-v0", "--seed", "7", "--overwrite") == 0
@@ -140,7 +132,7 @@ def test_overwrite_refused_without_the_flag(registry: Path, capsys: pytest.Captu
 
 def test_collect_name_errors(registry: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert _collect("Toy/random") == 2
-    assert "--name: 'Toy/random' is not a dataset name" in _error_line(capsys)
+    assert "--name: 'Toy/random' is not a dataset name" in error_line(capsys)
     with pytest.raises(SystemExit) as exc:  # argparse: --out and --name exclude each other
         main(["collect", "--name", "toy/x-v0", "--out", "x.h5", *RANDOM])
     assert exc.value.code == 2
@@ -278,10 +270,10 @@ def test_list_cache(registry: Path, tmp_path: Path, capsys: pytest.CaptureFixtur
 
 def test_list_cache_errors(registry: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["dataset", "list", "--cache", str(tmp_path / "nowhere")]) == 2
-    assert "is not a folder" in _error_line(capsys)
+    assert "is not a folder" in error_line(capsys)
     (tmp_path / "plain").mkdir()
     assert main(["dataset", "list", "--cache", str(tmp_path / "plain")]) == 2
-    assert "holds no dataset cache" in _error_line(capsys)
+    assert "holds no dataset cache" in error_line(capsys)
     broken = tmp_path / "broken" / "datasets" / "ffff0000"
     broken.mkdir(parents=True)
     (broken / "key.json").write_text("{not json")

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cli_helpers import error_line
 from riskmarl.cli import main
 from riskmarl.data import import_published_csv, load_dataset, save_dataset
 from riskmarl.data.published import PUBLISHED_CODE, REWARD_RTOL, published_columns
@@ -389,13 +390,6 @@ def test_published_columns_follow_the_readme() -> None:
 
 
 # ---------------------------------------------------------------------------------------- the CLI
-def _error_line(capsys: pytest.CaptureFixture[str]) -> str:
-    err = capsys.readouterr().err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith("riskmarl: error: ") and "Traceback" not in err, err
-    return lines[0]
-
-
 def test_cli_import_info_check(pub: Published, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     csv_path = pub.write(tmp_path / "pub.csv")
     out = tmp_path / "pub.h5"
@@ -414,7 +408,7 @@ def test_cli_import_info_check(pub: Published, tmp_path: Path, capsys: pytest.Ca
     assert card["behaviour"]["name"] == "published-code"
     # an existing --out is refused, then replaced with --overwrite
     assert main([*args, "--out", str(out)]) == 2
-    assert "exists" in _error_line(capsys)
+    assert "exists" in error_line(capsys)
     assert main([*args, "--out", str(out), "--overwrite"]) == 0
     capsys.readouterr()
     # a bad row: one line, exit status 2, nothing written
@@ -424,7 +418,7 @@ def test_cli_import_info_check(pub: Published, tmp_path: Path, capsys: pytest.Ca
     new = tmp_path / "new.h5"
     args[4] = str(bad)
     assert main([*args, "--out", str(new)]) == 2
-    assert f"row {FIRST_INDEX + MID} (line {MID + 2}): reward" in _error_line(capsys)
+    assert f"row {FIRST_INDEX + MID} (line {MID + 2}): reward" in error_line(capsys)
     assert not new.exists()
     with pytest.raises(SystemExit):  # argparse: --format is required
         main(["dataset", "import", str(csv_path), "--scenario", "paper-2uav", "--out", str(new)])
