@@ -27,7 +27,7 @@ recorded positions; the paper evaluates 100).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
@@ -131,6 +131,24 @@ class Rollout:
     @property
     def episodes(self) -> int:
         return int(self.test_reward.shape[1])
+
+    def episode_slice(self, start: int, stop: int) -> Rollout:
+        """The episodes ``start .. stop - 1`` of the batch, as a rollout of their own."""
+        cut = slice(start, stop)
+        return Rollout(
+            env_config=self.env_config,
+            seed=self.seed,
+            test_reward=self.test_reward[:, cut],
+            reward=self.reward[:, cut],
+            mean_aoi=self.mean_aoi[:, cut],
+            sum_power=self.sum_power[:, cut],
+            sum_power_w=self.sum_power_w[:, cut],
+            penalty=self.penalty[:, cut],
+            in_risk_region=self.in_risk_region[:, cut],
+            risk_event=self.risk_event[:, cut],
+            actions=self.actions[:, cut],
+            positions=None if self.positions is None else self.positions[:, cut],
+        )
 
     def episode_returns(self) -> np.ndarray:
         """``[E]``: the episode sums of the test reward (raw units, not divided by 1000)."""
@@ -256,10 +274,52 @@ def rollout(
     """
     episodes = check_episodes(episodes, env_config, record_positions, _width(act))
     check_seed("seed", seed, episodes)
-    act_fn = as_act_fn(act)
-    env = make_vector(env_config, num_envs=int(episodes), autoreset=False)
-    obs, _ = env.reset(seed=int(seed))
-    t_max, e, i = env_config.episode_length, int(episodes), env_config.n_uavs
+    seeds = int(seed) + np.arange(int(episodes))
+    return _run_episodes(as_act_fn(act), env_config, seeds, int(seed), record_positions)
+
+
+def rollout_many(
+    acts: Sequence[ActFn | AgentMLP | ImplicitQuantileMLP | QPolicy],
+    env_config: EnvConfig,
+    episodes: int = 100,
+    seed: int = TEST_SEED,
+) -> list[Rollout]:
+    """:func:`rollout` of each of R policies on the same ``episodes`` test episodes, all ``R x
+    episodes`` of them stepped as one vector env batch (the stacked runs of a sweep).
+
+    Policy r plays slots ``r E .. (r + 1) E - 1``, reset with the seeds ``seed + b``: the
+    environment's draws are a function of the episode's seed alone (:mod:`riskmarl.envs.rng`),
+    so each returned :class:`Rollout` equals ``rollout(acts[r], env_config, episodes, seed)``.
+    More policies than the rollout memory limit (:func:`max_test_episodes`) allows in one batch
+    run in several batches.
+    """
+    if not acts:
+        raise ConfigError("acts: expected at least one policy")
+    e = check_episodes(episodes, env_config)
+    check_seed("seed", seed, e)
+    fns = [as_act_fn(a) for a in acts]
+    per_batch = max(1, max_test_episodes(env_config) // e)
+    out: list[Rollout] = []
+    for first in range(0, len(fns), per_batch):
+        chunk = fns[first : first + per_batch]
+
+        def act_all(obs: np.ndarray, chunk: list[ActFn] = chunk) -> np.ndarray:
+            return np.concatenate([fn(obs[r * e : (r + 1) * e]) for r, fn in enumerate(chunk)])
+
+        seeds = np.tile(int(seed) + np.arange(e), len(chunk))
+        whole = _run_episodes(act_all, env_config, seeds, int(seed), record_positions=False)
+        out += [whole.episode_slice(r * e, (r + 1) * e) for r in range(len(chunk))]
+    return out
+
+
+def _run_episodes(
+    act_fn: ActFn, env_config: EnvConfig, seeds: np.ndarray, seed: int, record_positions: bool
+) -> Rollout:
+    """The greedy episodes of ``act_fn``, slot b reset with ``seeds[b]``, as one batch."""
+    e = int(seeds.shape[0])
+    env = make_vector(env_config, num_envs=e, autoreset=False)
+    obs, _ = env.reset(seed=seeds)
+    t_max, i = env_config.episode_length, env_config.n_uavs
     keys = ("test_reward", "reward", "mean_aoi", "sum_power", "sum_power_w", "penalty")
     rec = {k: np.zeros((t_max, e)) for k in keys}
     in_risk = np.zeros((t_max, e, i), dtype=bool)
@@ -289,7 +349,7 @@ def rollout(
     cut = slice(0, steps)
     return Rollout(
         env_config=env_config,
-        seed=int(seed),
+        seed=seed,
         test_reward=rec["test_reward"][cut],
         reward=rec["reward"][cut],
         mean_aoi=rec["mean_aoi"][cut],
@@ -334,6 +394,7 @@ __all__ = [
     "max_test_episodes",
     "memory_text",
     "rollout",
+    "rollout_many",
     "stuck_episodes",
     "tail_metrics",
     "torch_threads",

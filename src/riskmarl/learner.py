@@ -43,6 +43,7 @@ import copy
 import dataclasses
 import math
 import os
+import re
 import sys
 import time
 import warnings
@@ -138,6 +139,12 @@ class TrainConfig:
     tensorboard: bool = True
     """Also write TensorBoard events to RUN_DIR/tensorboard when tensorboard is installed."""
 
+    device: str = "cpu"
+    """Where the networks train and act: ``cpu``, ``cuda`` (``cuda:N``) or ``auto`` (``cuda`` when
+    torch sees a GPU, else ``cpu``; :func:`resolve_device`). The environment and the datasets stay
+    numpy on the CPU; batches and observations move to the device, actions come back. Results
+    are reproducible per device, not across devices; a run may be resumed on another device."""
+
     violation_info: str | None = None
     """PettingZoo datasets: the info key whose truth for any agent counts a step as a violation
     (``violations_pct``, :mod:`riskmarl.pz_evaluate`); None: no violation rate (NaN). Refused on
@@ -163,6 +170,7 @@ class TrainConfig:
             raise ConfigError(f"select_by: {self.select_by!r} is not allowed; allowed: return_avg, return_cvar")
         if not isinstance(self.tensorboard, bool):
             raise ConfigError(f"tensorboard: {self.tensorboard!r} is not a boolean")
+        check_device_name(self.device)
         if self.violation_info is not None and (not isinstance(self.violation_info, str) or not self.violation_info):
             raise ConfigError(
                 f"violation_info: {self.violation_info!r} is not an info key; allowed: a non-empty string"
@@ -216,6 +224,25 @@ def train_config(
     )
 
 
+def check_device_name(name: Any) -> None:
+    """``name`` must be ``cpu``, ``auto``, ``cuda`` or ``cuda:N``; ConfigError otherwise."""
+    if not isinstance(name, str) or not (name in ("cpu", "auto", "cuda") or re.fullmatch(r"cuda:\d+", name)):
+        raise ConfigError(f"device: {name!r} is not a device; allowed: cpu, cuda, cuda:N, auto")
+
+
+def resolve_device(name: str) -> torch.device:
+    """The torch device of a :attr:`TrainConfig.device` name: ``auto`` is ``cuda`` when
+    ``torch.cuda.is_available()``, else ``cpu``; ``cuda`` without a GPU is a ConfigError."""
+    check_device_name(name)
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(
+            f"device: {name!r}, but this torch sees no GPU (torch {torch.__version__}); allowed: cpu, auto"
+        )
+    return torch.device(name)
+
+
 # ---------------------------------------------------------------------------------- data
 @dataclass(frozen=True)
 class Transitions:
@@ -246,6 +273,11 @@ class Transitions:
             None if self.action_masks is None else self.action_masks.index_select(0, index),
             None if self.next_action_masks is None else self.next_action_masks.index_select(0, index),
         )
+
+    def to(self, device: torch.device) -> Transitions:
+        """The same transitions on ``device`` (the tensors themselves when they are there already)."""
+        values = (getattr(self, f.name) for f in dataclasses.fields(self))
+        return Transitions(*(None if v is None else v.to(device) for v in values))  # type: ignore[arg-type]
 
     def global_states(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(states, next_states)`` ``[T, S]``: the stored global states, or the shared observations
@@ -395,6 +427,27 @@ class OfflineLearner:
         #: from the dataset); None: the raw state.
         self.obs_box: ObsBox | None = None
 
+    @property
+    def device(self) -> torch.device:
+        return self.params[0].device
+
+    def to(self, device: torch.device | str) -> OfflineLearner:
+        """Move the networks, their targets (and CFCQL's behaviour estimate) and the loss's
+        constant tensors to ``device``; call it before the first update (the optimisers keep the
+        same parameter objects). The fractions are still drawn on the CPU and moved."""
+        device = torch.device(device)
+        for module in (self.net, self.target, self.mixer, self.target_mixer):
+            if module is not None:
+                module.to(device)
+        if self.behaviour is not None:
+            self.behaviour.net.to(device)
+        if self.implicit:
+            self.acting_fractions = self.acting_fractions.to(device)
+        else:
+            self.taus = self.taus.to(device)
+            self.next_weights = None if self.next_weights is None else self.next_weights.to(device)
+        return self
+
     @classmethod
     def for_env(cls, config: LearnerConfig, env_config: EnvConfig, seed: int = 0) -> OfflineLearner:
         return cls(config, env_config.n_uavs, env_config.state_dim, env_config.n_actions, seed)
@@ -408,14 +461,35 @@ class OfflineLearner:
             obs_dim=int(spec.obs_dim), has_action_masks=bool(spec.has_action_masks),
         )
 
+    def sample_fractions(self, batch_size: int) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """The implicit head's fractions for one mini-batch of ``batch_size`` transitions, drawn from
+        the learner's own generator: ``(taus [B or 1, N], target_taus [B or 1, N'])``; None for a
+        fixed head (or behaviour cloning), which draws nothing."""
+        cfg = self.config
+        if not self.implicit or cfg.objective == "bc":
+            return None
+        b = batch_size if cfg.fraction_sampling == "transition" else 1
+        taus = torch.rand(b, cfg.n_quantiles, generator=self.fractions)  # [B or 1, N]
+        target_taus = torch.rand(b, cfg.n_target_fractions, generator=self.fractions)  # [B or 1, N']
+        if self.device.type != "cpu":  # drawn on the CPU (the generator is), then moved
+            return taus.to(self.device), target_taus.to(self.device)
+        return taus, target_taus
+
     def loss(self, batch: Transitions) -> LossTerms:
         """The mini-batch loss (:func:`riskmarl.losses.offline_loss`) with gradients to the online net."""
+        return self.loss_at(batch, self.sample_fractions(len(batch)))
+
+    def loss_at(self, batch: Transitions, fractions: tuple[torch.Tensor, torch.Tensor] | None) -> LossTerms:
+        """:meth:`loss` with the implicit head's fractions given (:meth:`sample_fractions`): a pure
+        function of the networks' parameters and its inputs, so that
+        :class:`riskmarl.stacked.StackedLearner` can map it over stacked runs."""
         if self.has_action_masks and (batch.action_masks is None or batch.next_action_masks is None):
             raise DatasetError("action_masks: the env has action masks, the transitions hold none")
         if self.config.objective == "bc":
             return self._bc_loss(batch)
         if self.implicit:
-            return self._implicit_loss(batch)
+            assert fractions is not None, "the implicit head needs its sampled fractions"
+            return self._implicit_loss(batch, *fractions)
         values = self.net(batch.observations)  # [B, I, A, N]
         with torch.no_grad():
             target_next = self.target(batch.next_observations)  # [B, I, A, N]
@@ -426,14 +500,10 @@ class OfflineLearner:
                 next_actions = masked_greedy_actions(target_next, weights, next_masks)
         return self._offline_loss(batch, values, target_next, self.taus, next_actions)
 
-    def _implicit_loss(self, batch: Transitions) -> LossTerms:
+    def _implicit_loss(self, batch: Transitions, taus: torch.Tensor, target_taus: torch.Tensor) -> LossTerms:
         """IQN's loss: sampled fractions for the prediction and the target (Dabney et al. 2018, eq. (3))."""
-        cfg = self.config
         net, target = self.net, self.target
         assert isinstance(net, ImplicitQuantileMLP) and isinstance(target, ImplicitQuantileMLP)
-        b = len(batch) if cfg.fraction_sampling == "transition" else 1
-        taus = torch.rand(b, cfg.n_quantiles, generator=self.fractions)  # [B or 1, N]
-        target_taus = torch.rand(b, cfg.n_target_fractions, generator=self.fractions)  # [B or 1, N']
         values = net(batch.observations, taus)  # [B, I, A, N]
         with torch.no_grad():
             psi = target.features(batch.next_observations)  # [I, B, H]
@@ -505,7 +575,7 @@ class OfflineLearner:
         cf = counterfactual_values(values, batch.actions, mix_fn, mix_per_index=True)
         n_agents = values.shape[1]
         if self.behaviour is None:
-            weights = torch.full((n_agents,), 1.0 / n_agents, dtype=values.dtype)
+            weights = torch.full((n_agents,), 1.0 / n_agents, dtype=values.dtype, device=values.device)
         else:
             with torch.no_grad():
                 logits = self.behaviour.logits(batch.observations)
@@ -538,6 +608,12 @@ class OfflineLearner:
         terms = self.loss(batch)
         self.optimizer.zero_grad(set_to_none=True)
         terms.total.backward()
+        self.apply_gradients()
+        return terms
+
+    def apply_gradients(self) -> None:
+        """The rest of :meth:`update` once the gradients are in ``.grad``: the per-agent clip (and the
+        mixer's), the Adam step (after the ablation's reset) and the soft target update."""
         if self.config.grad_clip > 0:
             clip_grad_norm_per_agent_(self.params, self.config.grad_clip)
             if self.mixer_params:  # the mixer's gradient norm, clipped on its own
@@ -548,13 +624,12 @@ class OfflineLearner:
         with torch.no_grad():
             torch._foreach_lerp_(self.target_params, self._online_params, self.config.target_tau)  # type: ignore[arg-type]
         self.updates += 1
-        return terms
 
     def train_epoch(self, data: Transitions, rng: np.random.Generator) -> dict[str, float]:
         """One pass over the data in a shuffled order; the transition-weighted mean of the loss terms."""
         n = len(data)
-        order = torch.from_numpy(rng.permutation(n))
-        sums = torch.zeros(3, dtype=torch.float64)
+        order = torch.from_numpy(rng.permutation(n)).to(data.rewards.device)
+        sums = torch.zeros(3, dtype=torch.float64, device=data.rewards.device)
         self.net.train()
         for start in range(0, n, self.config.batch_size):
             index = order[start : start + self.config.batch_size]
@@ -568,7 +643,7 @@ class OfflineLearner:
         """The mean loss, without any update, over at most ``max_transitions`` transitions spread
         evenly over ``data`` (every k-th one, in mini-batches of ``batch_size``)."""
         n = len(data)
-        rows = torch.arange(0, n, max(1, -(-n // max_transitions)))
+        rows = torch.arange(0, n, max(1, -(-n // max_transitions)), device=data.rewards.device)
         total = 0.0
         for index in rows.split(self.config.batch_size):
             total += float(self.loss(data.batch(index)).total) * index.numel()
@@ -582,7 +657,7 @@ class OfflineLearner:
 
     def policy(self, env_config: EnvConfig | PZEnvSpec, meta: dict[str, Any] | None = None) -> QPolicy:
         return QPolicy(
-            copy.deepcopy(self.net),
+            copy.deepcopy(self.net).cpu(),
             env_config,
             self.config.risk_level,
             meta,
@@ -593,16 +668,16 @@ class OfflineLearner:
 
     def state_dict(self) -> dict[str, Any]:
         state = {
-            "model": {k: v.detach().clone() for k, v in self.net.state_dict().items()},
-            "target": {k: v.detach().clone() for k, v in self.target.state_dict().items()},
-            "optimizer": self.optimizer.state_dict(),
+            "model": {k: v.detach().cpu().clone() for k, v in self.net.state_dict().items()},
+            "target": {k: v.detach().cpu().clone() for k, v in self.target.state_dict().items()},
+            "optimizer": _on_cpu(self.optimizer.state_dict()),
             "updates": self.updates,
         }
         if self.implicit:
             state["fractions_rng"] = self.fractions.get_state()
         if self.mixer is not None and self.target_mixer is not None:
-            state["mixer"] = {k: v.detach().clone() for k, v in self.mixer.state_dict().items()}
-            state["target_mixer"] = {k: v.detach().clone() for k, v in self.target_mixer.state_dict().items()}
+            state["mixer"] = {k: v.detach().cpu().clone() for k, v in self.mixer.state_dict().items()}
+            state["target_mixer"] = {k: v.detach().cpu().clone() for k, v in self.target_mixer.state_dict().items()}
         if self.behaviour is not None:
             state["behaviour"] = self.behaviour.state_dict()
         if self.obs_box is not None:
@@ -623,6 +698,18 @@ class OfflineLearner:
             self.behaviour.load_state_dict(state["behaviour"])
         box = state.get("obs_box")
         self.obs_box = None if box is None else (box[0].numpy(), box[1].numpy())
+
+
+def _on_cpu(value: Any) -> Any:
+    """``value`` (nested dicts, lists and tensors: an optimiser's state) with every tensor on the
+    CPU (a CPU tensor is returned as it is, not copied)."""
+    if isinstance(value, torch.Tensor):
+        return value.cpu()
+    if isinstance(value, dict):
+        return {k: _on_cpu(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_on_cpu(v) for v in value)
+    return value
 
 
 def _one_line(exc: BaseException) -> str:
@@ -665,66 +752,132 @@ def train(
     (or starts it if the folder is new); ``overwrite`` replaces riskmarl's files of the run in
     ``out_dir`` (:class:`~riskmarl.runfolder.RunFolder` says what is refused).
     """
-    folder = RunFolder(out_dir, normalise=_normalised)
-    existing = folder.check(config.to_dict(), resume=resume, overwrite=overwrite)
-    dataset = validated_dataset(dataset, config.dataset)
-    spec = dataset.env_spec  # a PettingZoo env's spec, or None: a UAV scenario
-    env: EnvConfig | PZEnvSpec = dataset.env_config if spec is None else spec
-    if spec is None and config.violation_info is not None:
-        raise ConfigError(
-            f"violation_info: {config.violation_info!r} is for PettingZoo datasets; a UAV dataset's "
-            "violations are the risk region's (leave it unset)"
-        )
-    sha = dataset.metadata["sha256"]
-    folder.check_dataset(existing, sha, config.dataset)
-    data = transitions_from(dataset)
-
-    def evaluate(actor: GreedyActor) -> dict[str, float]:
-        if spec is None:
-            return evaluate_policy(actor, env_config, config.eval_episodes, config.eval_seed)
-        return evaluate_pz_policy(actor, spec, config.eval_episodes, config.eval_seed, config.violation_info)
-
+    run = RunState(config, out_dir, resume=resume, overwrite=overwrite, dataset=dataset)
     with torch_threads(config.threads):
-        if spec is None:
-            env_config = dataset.env_config
-            learner = OfflineLearner.for_env(config.learner, env_config, seed=config.seed)
-        else:
-            learner = OfflineLearner.for_spec(config.learner, spec, seed=config.seed)
-        if config.learner.clip_observations:
-            learner.obs_box = observation_box(dataset.observations, dataset.next_observations)
-        shuffle = np.random.default_rng(config.seed)
-        initial_loss = learner.mean_loss(data)  # the reference of the divergence warning
-        checkpoint = folder.resume_point(config.to_dict(), sha, learner.spec.to_dict()) if existing else None
-        history, best = _resume(learner, shuffle, checkpoint, folder.last_path, config.seed)
-        folder.start(_run_info(config, sha, env, learner, len(data)), overwrite=overwrite, history=history)
-        warned = False
-        with (
-            folder.logging(config.tensorboard, start=len(history)),
-            _progress_bar(config, len(history), progress) as bar,
-        ):
-            for epoch in range(len(history) + 1, config.epochs + 1):
+        run.start()
+        with run.logging(), _progress_bar(config.epochs, len(run.history), config.algo, progress) as bar:
+            while not run.finished:
                 t0 = time.perf_counter()
-                losses = learner.train_epoch(data, shuffle)
+                losses = run.learner.train_epoch(run.data, run.shuffle)
                 t1 = time.perf_counter()
-                warned = _check_loss(losses["loss"], epoch, initial_loss, warned)
-                metrics = evaluate(learner.actor())
-                row = {"epoch": epoch, **losses, **metrics, "train_s": t1 - t0, "eval_s": time.perf_counter() - t1}
-                history.append(row)
-                is_best = best is None or row[config.select_by] > best[config.select_by]
-                best = dict(row) if is_best else best
-                folder.save_epoch(history, best, is_best, learner.state_dict(), rng_states(shuffle))
+                run.check_loss(losses)
+                metrics = run.evaluate(run.learner.actor())
+                row = run.record(losses, metrics, t1 - t0, time.perf_counter() - t1)
                 bar.update(1)
                 bar.set_postfix(
                     loss=f"{row['loss']:.4g}", ret=f"{row['return_avg']:.4f}", viol=f"{row['violations_pct']:.1f}%"
                 )
+        return run.finish()
 
-        meta = {"algo": config.algo, "epoch": len(history), "dataset_sha256": sha, "seed": config.seed}
-        learner.policy(env, meta).save(folder.policy_path)
-        summary = _summary(config, sha, history, best, folder.path)
-        if spec is not None:  # returns in the env's own units; no AoI / power
-            summary["env"] = spec.ref.text()
-        folder.write_summary(summary)
-    return summary
+
+class RunState:
+    """One run of :func:`train` (or one of the stacked runs of :func:`riskmarl.stacked.train_stacked`):
+    its folder, dataset, learner, shuffling stream, history and best row.
+
+    Built in the order :func:`train` has always followed: the folder is checked, the dataset
+    loaded and validated, then (in :meth:`start`, inside the run's thread setting) the learner is
+    seeded and built, the initial loss measured, any checkpoint restored and the folder started.
+    :meth:`record` appends one epoch's row and saves the epoch's files; :meth:`finish` writes
+    ``policy.pt`` and ``summary.json``.
+    """
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        out_dir: str | os.PathLike[str],
+        *,
+        resume: bool = False,
+        overwrite: bool = False,
+        dataset: OfflineDataset | None = None,
+    ) -> None:
+        self.config = config
+        self.overwrite = overwrite
+        self.folder = RunFolder(out_dir, normalise=_normalised)
+        self.existing = self.folder.check(config.to_dict(), resume=resume, overwrite=overwrite)
+        dataset = validated_dataset(dataset, config.dataset)
+        self.dataset = dataset
+        self.spec = dataset.env_spec  # a PettingZoo env's spec, or None: a UAV scenario
+        self.env: EnvConfig | PZEnvSpec = dataset.env_config if self.spec is None else self.spec
+        if self.spec is None and config.violation_info is not None:
+            raise ConfigError(
+                f"violation_info: {config.violation_info!r} is for PettingZoo datasets; a UAV dataset's "
+                "violations are the risk region's (leave it unset)"
+            )
+        self.sha = str(dataset.metadata["sha256"])
+        self.folder.check_dataset(self.existing, self.sha, config.dataset)
+        self.data = transitions_from(dataset)
+        self.history: list[dict[str, Any]] = []
+        self.best: dict[str, Any] | None = None
+        self.warned = False
+
+    def start(self) -> None:
+        """Build and seed the learner, measure the initial loss, restore a checkpoint, start the folder."""
+        config, spec = self.config, self.spec
+        if spec is None:
+            self.learner = OfflineLearner.for_env(config.learner, self.dataset.env_config, seed=config.seed)
+        else:
+            self.learner = OfflineLearner.for_spec(config.learner, spec, seed=config.seed)
+        if config.learner.clip_observations:
+            self.learner.obs_box = observation_box(self.dataset.observations, self.dataset.next_observations)
+        self.device = resolve_device(config.device)
+        if self.device.type != "cpu":  # the networks move; the env and the dataset stay numpy
+            self.learner.to(self.device)
+            self.data = self.data.to(self.device)
+        self.shuffle = np.random.default_rng(config.seed)
+        self.initial_loss = self.learner.mean_loss(self.data)  # the reference of the divergence warning
+        folder = self.folder
+        spec_dict = self.learner.spec.to_dict()
+        checkpoint = folder.resume_point(config.to_dict(), self.sha, spec_dict) if self.existing else None
+        self.history, self.best = _resume(self.learner, self.shuffle, checkpoint, folder.last_path, config.seed)
+        info = _run_info(config, self.sha, self.env, self.learner, len(self.data))
+        folder.start(info, overwrite=self.overwrite, history=self.history)
+
+    @property
+    def finished(self) -> bool:
+        return len(self.history) >= self.config.epochs
+
+    @property
+    def is_uav(self) -> bool:
+        return self.spec is None
+
+    def logging(self) -> Any:
+        return self.folder.logging(self.config.tensorboard, start=len(self.history))
+
+    def evaluate(self, actor: GreedyActor) -> dict[str, float]:
+        """The test metrics of ``actor`` on the run's fixed test episodes."""
+        config = self.config
+        if self.spec is None:
+            return evaluate_policy(actor, self.dataset.env_config, config.eval_episodes, config.eval_seed)
+        return evaluate_pz_policy(actor, self.spec, config.eval_episodes, config.eval_seed, config.violation_info)
+
+    def check_loss(self, losses: dict[str, float]) -> None:
+        """Stop on a non-finite epoch loss, warn once on a diverging one (:data:`DIVERGENCE_FACTOR`)."""
+        self.warned = _check_loss(losses["loss"], len(self.history) + 1, self.initial_loss, self.warned)
+
+    def record(
+        self, losses: dict[str, float], metrics: dict[str, float], train_s: float, eval_s: float
+    ) -> dict[str, Any]:
+        """Append the next epoch's row, update the best one and save the epoch's files; the row."""
+        epoch = len(self.history) + 1
+        row = {"epoch": epoch, **losses, **metrics, "train_s": train_s, "eval_s": eval_s}
+        self.history.append(row)
+        select = self.config.select_by
+        is_best = self.best is None or row[select] > self.best[select]
+        self.best = dict(row) if is_best else self.best
+        self.folder.save_epoch(self.history, self.best, is_best, self.learner.state_dict(), rng_states(self.shuffle))
+        return row
+
+    def finish(self) -> dict[str, Any]:
+        """Write ``policy.pt`` and ``summary.json``; the summary."""
+        config = self.config
+        meta = {"algo": config.algo, "epoch": len(self.history), "dataset_sha256": self.sha, "seed": config.seed}
+        self.learner.policy(self.env, meta).save(self.folder.policy_path)
+        summary = _summary(config, self.sha, self.history, self.best, self.folder.path)
+        if self.spec is not None:  # returns in the env's own units; no AoI / power
+            summary["env"] = self.spec.ref.text()
+        summary["device"] = str(self.device)
+        self.folder.write_summary(summary)
+        return summary
 
 
 def _normalised(kind: str, stored: dict[str, Any]) -> dict[str, Any]:
@@ -764,7 +917,7 @@ def _check_loss(loss: float, epoch: int, initial: float, warned: bool) -> bool:
             f"loss: {loss:.4g} in epoch {epoch}, more than {DIVERGENCE_FACTOR:g} times the initial loss "
             f"{initial:.4g}: the training is diverging (try a smaller lr)",
             DivergenceWarning,
-            stacklevel=3,
+            stacklevel=4,
         )
         return True
     return warned
@@ -812,14 +965,14 @@ def _summary(
 
 
 @contextmanager
-def _progress_bar(config: TrainConfig, start: int, progress: bool) -> Iterator[Any]:
+def _progress_bar(total: int, start: int, desc: str, progress: bool) -> Iterator[Any]:
     """A tqdm bar over the epochs (only on a terminal)."""
     from tqdm.auto import tqdm
 
     bar = tqdm(
-        total=config.epochs,
-        initial=min(start, config.epochs),
-        desc=config.algo,
+        total=total,
+        initial=min(start, total),
+        desc=desc,
         unit="epoch",
         disable=not progress or not sys.stderr.isatty(),
         dynamic_ncols=True,
@@ -839,10 +992,13 @@ __all__ = [
     "DivergenceWarning",
     "EnvShape",
     "OfflineLearner",
+    "RunState",
     "TrainConfig",
     "Transitions",
+    "check_device_name",
     "load_checkpoint",
     "policy_from_checkpoint",
+    "resolve_device",
     "train",
     "train_config",
     "transitions_from",

@@ -193,7 +193,7 @@ class AgentMLP(nn.Module):
         b = self.head.bias.detach().view(i, 1, a, n)
         if weights is None:
             return w.mean(dim=-1).contiguous(), b.mean(dim=-1).contiguous()
-        wt = weights.to(w.dtype)
+        wt = weights.to(device=w.device, dtype=w.dtype)
         return (w * wt).sum(dim=-1).contiguous(), (b * wt).sum(dim=-1).contiguous()
 
 
@@ -259,7 +259,7 @@ class ImplicitQuantileMLP(nn.Module):
         """The output layer averaged over the fixed ``fractions [K]``: ``(W' [I, H, A], b' [I, 1, A])``
         with ``W'_ha = (1/K) sum_k phi_h(tau_k) W_ha``, so that ``psi(s) W' + b'`` is the mean of the K
         values ``Z_{tau_k}(s, a)`` (the value is linear in ``phi``)."""
-        phi_bar = self.embedding(fractions.to(self.head.weight.dtype)).mean(dim=1)  # [I, H]
+        phi_bar = self.embedding(fractions.to(self.head.weight)).mean(dim=1)  # [I, H] (its dtype and device)
         w = self.head.weight.detach() * phi_bar.unsqueeze(-1)  # [I, H, A]
         return w.contiguous(), self.head.bias.detach().clone()
 

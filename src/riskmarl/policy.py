@@ -127,6 +127,10 @@ class GreedyActor:
                 else:
                     self._head_w, self._head_b = net.head.weight.detach().clone(), net.head.bias.detach().clone()
         self._n_quantiles = spec.n_quantiles
+        #: The device of the weights (``TrainConfig.device``): observations move there, actions back.
+        self.device = self._head_w.device
+        if self._box is not None and self.device.type != "cpu":
+            self._box = (self._box[0].to(self.device), self._box[1].to(self.device))
 
     def _forward(self, obs: torch.Tensor) -> torch.Tensor:
         """``obs [B, S] (or [B, I, O]) -> [I, B, A]`` (folded) or ``[I, B, A * N]``."""
@@ -178,15 +182,24 @@ class GreedyActor:
 
     @torch.inference_mode()
     def __call__(self, obs: np.ndarray, masks: np.ndarray | None = None) -> np.ndarray:
-        obs_t = self._clip(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32)))
+        obs_t = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
+        if self.device.type != "cpu":
+            obs_t = obs_t.to(self.device)
+        obs_t = self._clip(obs_t)
         if masks is not None:  # the argmax over the allowed actions (all masked: action 0)
-            return self._masked_scores(obs_t, masks).argmax(dim=-1).numpy().astype(np.int64)
+            m = self._mask_tensor(masks, (*obs_t.shape[:1], self.n_agents, self.n_actions)).to(self.device)
+            return _numpy(self._masked_scores(obs_t, m).argmax(dim=-1))
         if self.fold_quantiles:  # [I, B, A] -> [B, I]
             # max().indices: the first maximal index, like argmax, and faster on CPU
-            return self._forward(obs_t).max(dim=-1).indices.T.numpy().astype(np.int64)
+            return _numpy(self._forward(obs_t).max(dim=-1).indices.T)
         if self._weights is None and not self.implicit:
-            return greedy_actions(self._values(obs_t)).numpy().astype(np.int64)
-        return self._unfolded_scores(obs_t).argmax(dim=-1).numpy().astype(np.int64)
+            return _numpy(greedy_actions(self._values(obs_t)))
+        return _numpy(self._unfolded_scores(obs_t).argmax(dim=-1))
+
+
+def _numpy(actions: torch.Tensor) -> np.ndarray:
+    """Actions on any device as a numpy int64 array."""
+    return actions.cpu().numpy().astype(np.int64)
 
 
 class QPolicy:

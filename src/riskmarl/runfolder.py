@@ -87,7 +87,7 @@ RUN_DIRS = (CHECKPOINTS_DIR, TENSORBOARD_DIR)
 TENSORBOARD_EVENTS = "events.out.tfevents."
 
 #: TrainConfig fields that may differ when a run is resumed.
-RESUMABLE_CHANGES = ("epochs", "tensorboard", "dataset")
+RESUMABLE_CHANGES = ("epochs", "tensorboard", "dataset", "device")
 
 #: Keys of every checkpoint, in the order they are written.
 CHECKPOINT_KEYS = ("epoch", "config", "dataset_sha256", "env_config", "net", "learner", "rng", "history", "best")

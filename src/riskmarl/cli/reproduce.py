@@ -184,7 +184,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         p,
         "reproduce",
         {
-            "reproduce": ("experiment", "seeds", "quick", "out", "collect_episodes", "backend", "workers", "address"),
+            "reproduce": (
+                "experiment", "seeds", "quick", "out", "collect_episodes", "backend", "workers", "address", "stack",
+                "device",
+            ),
             "train": ("epochs", "eval_episodes"),
         },
     )
@@ -200,10 +203,12 @@ def command_line(args: argparse.Namespace, out: str) -> str:
     if args.seeds is not None:
         parts += ["--seeds", str(args.seeds)]
     parts += ["--out", out]
-    for flag in ("epochs", "eval_episodes", "collect_episodes", "workers", "address"):
+    for flag in ("epochs", "eval_episodes", "collect_episodes", "workers", "address", "device"):
         value = getattr(args, flag)
         if value is not None:
             parts += ["--" + flag.replace("_", "-"), str(value)]
+    if args.stack != 1:
+        parts += ["--stack", str(args.stack)]
     if args.backend != "local":
         parts += ["--backend", args.backend]
     return shlex.join(parts)
@@ -228,6 +233,8 @@ def run(args: argparse.Namespace) -> int:
         collect_episodes=args.collect_episodes,
         progress=not args.no_progress,
         command=command_line(args, out),
+        stack=args.stack,
+        device=args.device,
     )
     for name, table in result.tables.items():
         print(f"{name}:")

@@ -78,7 +78,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         p,
         "sweep",
         {
-            "sweep": ("algos", "seeds", "set", "out", "backend", "workers", "address", "summary"),
+            "sweep": ("algos", "seeds", "set", "out", "backend", "workers", "address", "stack", "device", "summary"),
             "scenario": (EnvConfig,),
             "train": ("epochs", "eval_episodes"),
         },
@@ -100,6 +100,20 @@ def add_backend_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="Ray cluster address (with --backend ray; default: start a local Ray for the sweep)",
     )
+    p.add_argument(
+        "--stack",
+        type=int,
+        default=1,
+        help="train up to K cells that differ only in seed, lr or target_tau as one batched model (one task, "
+        "a leading run dimension; each keeps its own run folder and gives the numbers it gives alone); "
+        "1 = one cell per task (default 1)",
+    )
+    p.add_argument(
+        "--device",
+        default=None,
+        help="where the cells' networks train and act: cpu, cuda, cuda:N or auto (default cpu; the env stays "
+        "numpy on the CPU)",
+    )
 
 
 def build_cells(args: argparse.Namespace) -> list[Any]:
@@ -119,10 +133,11 @@ def build_cells(args: argparse.Namespace) -> list[Any]:
         key, values = split_set(text)
         grid.append(parse_set_values(key, values, classes))
     fixed: dict[str, Any] = {}
-    for flag, name in (("epochs", "epochs"), ("eval_episodes", "eval_episodes")):
+    for flag, name in (("epochs", "epochs"), ("eval_episodes", "eval_episodes"), ("device", "device")):
         value = getattr(args, flag)
         if value is not None:
-            check_int(f"--{flag.replace('_', '-')}", value, 1)
+            if flag != "device":
+                check_int(f"--{flag.replace('_', '-')}", value, 1)
             if any(field == name for _, field, _ in grid):
                 raise ConfigError(f"--{flag.replace('_', '-')}: also given with --set {name}; allowed: one of them")
             fixed[name] = value
@@ -166,10 +181,12 @@ def command_line(args: argparse.Namespace) -> str:
             parts.append(flag if value else "--no-" + flag[2:])
         else:
             parts += [flag, json.dumps(value, separators=(",", ":")) if isinstance(value, list) else str(value)]
-    for flag in ("epochs", "eval_episodes", "workers", "address"):
+    for flag in ("epochs", "eval_episodes", "workers", "address", "device"):
         value = getattr(args, flag)
         if value is not None:
             parts += ["--" + flag.replace("_", "-"), str(value)]
+    if args.stack != 1:
+        parts += ["--stack", str(args.stack)]
     if args.backend != "local":
         parts += ["--backend", args.backend]
     return shlex.join(parts)
@@ -188,6 +205,7 @@ def run(args: argparse.Namespace) -> int:
         address=args.address,
         progress=not args.no_progress,
         command=command,
+        stack=args.stack,
     )
     done = sum(r["status"] == "done" for r in result.rows)
     print(

@@ -521,6 +521,98 @@ def execute_cell(
             return {"name": cell.name, "status": "failed", "error": message, "wall_s": wall}
 
 
+def cell_stack_key(cell: CellSpec) -> str | None:
+    """What a cell must share with others to train stacked with them (:mod:`riskmarl.stacked`):
+    its dataset and its training config but for the seed, ``lr`` and ``target_tau``; None for a
+    cell that does not stack (not a training cell, or CFCQL's behaviour estimate)."""
+    from riskmarl.stacked import can_stack, stack_key
+
+    if cell.kind != "train":
+        return None
+    try:
+        config = build_train_config(cell, Path("dataset.h5"))
+    except (ConfigError, ValueError, TypeError):
+        return None  # the cell fails on its own, with its own message
+    if can_stack(config) is not None:
+        return None
+    data = dataset_key(cell.env_config(), cell.data_params()) if cell.needs_dataset() else ""
+    return f"{data}|{stack_key(config)}"
+
+
+def execute_group(
+    cells_data: Sequence[dict[str, Any]], out: str, collect: CollectFn | None = None
+) -> list[dict[str, Any]]:
+    """Run training cells that share a :func:`cell_stack_key` as one stacked job
+    (:func:`riskmarl.stacked.train_stacked`): the task a sweep's ``--stack`` submits. Each cell's
+    run folder, extras and status are those :func:`execute_cell` writes; cells already finished
+    (or busy in another process) are handled one by one. Returns one result per cell, in order;
+    a failure of the stacked training fails every cell of the job with its message."""
+    cells = [CellSpec.from_dict(c) for c in cells_data]
+    out_path = Path(out)
+    results: dict[str, dict[str, Any]] = {}
+    todo = [c for c in cells if not is_finished(run_dir_of(out_path, c))]
+    for cell in cells:
+        if cell not in todo:
+            results[cell.name] = execute_cell(cell.to_dict(), out, None, collect)
+    if len(todo) == 1:
+        results[todo[0].name] = execute_cell(todo[0].to_dict(), out, None, collect)
+        todo = []
+    with contextlib.ExitStack() as locks:
+        mine: list[CellSpec] = []
+        for cell in todo:
+            if locks.enter_context(try_lock(out_path / "locks" / f"{cell.name}.lock")):
+                mine.append(cell)
+            else:
+                results[cell.name] = {
+                    "name": cell.name, "status": "failed", "error": "busy: another process is running this cell"
+                }
+        if mine:
+            results.update(_train_group(mine, out_path, collect))
+    return [results[c.name] for c in cells]
+
+
+def _train_group(cells: list[CellSpec], out: Path, collect: CollectFn | None) -> dict[str, dict[str, Any]]:
+    """The stacked training of ``cells`` (locked, none finished) and their extras."""
+    from riskmarl.stacked import train_stacked
+
+    start = time.perf_counter()
+    dirs = [run_dir_of(out, c) for c in cells]
+    try:
+        for cell, run_dir in zip(cells, dirs, strict=True):
+            check_cell_file(run_dir, cell)
+            run_dir.mkdir(parents=True, exist_ok=True)
+            atomic_write_json(run_dir / CELL_FILE, cell.to_dict())
+            (run_dir / ERROR_FILE).unlink(missing_ok=True)
+            (run_dir / CELL_STATUS_FILE).unlink(missing_ok=True)
+        dataset = ensure_dataset(out / "datasets", cells[0].env_config(), cells[0].data_params(), collect=collect)
+        configs = [build_train_config(c, dataset) for c in cells]
+        resume = [(d / "config.json").is_file() for d in dirs]
+        train_stacked(configs, dirs, resume=resume, overwrite=[not r for r in resume], progress=False)
+    except Exception as exc:
+        message = f"{type(exc).__name__}: {exc}".splitlines()[0][:500]
+        wall = time.perf_counter() - start
+        for cell, run_dir in zip(cells, dirs, strict=True):
+            record_failure(run_dir, cell, message, traceback.format_exc(), wall / len(cells))
+        return {c.name: {"name": c.name, "status": "failed", "error": message, "wall_s": wall} for c in cells}
+    results = {}
+    share = (time.perf_counter() - start) / len(cells)
+    for cell, run_dir in zip(cells, dirs, strict=True):
+        extra_start = time.perf_counter()
+        try:
+            if not is_finished(run_dir):
+                raise CheckpointError(f"{run_dir}: training returned but wrote no {SUMMARY_FILE}")
+            for extra in cell_outputs(cell, run_dir):
+                EXTRA_FUNCTIONS[extra](cell, run_dir)
+            atomic_write_json(run_dir / CELL_FILE, cell.to_dict())
+            results[cell.name] = _done(run_dir, cell, extra_start - share)
+        except Exception as exc:
+            message = f"{type(exc).__name__}: {exc}".splitlines()[0][:500]
+            wall = share + time.perf_counter() - extra_start
+            record_failure(run_dir, cell, message, traceback.format_exc(), wall)
+            results[cell.name] = {"name": cell.name, "status": "failed", "error": message, "wall_s": wall}
+    return results
+
+
 def _done(run_dir: Path, cell: CellSpec, start: float) -> dict[str, Any]:
     wall = time.perf_counter() - start
     atomic_write_json(run_dir / CELL_STATUS_FILE, {"status": "done", "error": "", "wall_s": wall})
@@ -580,11 +672,13 @@ __all__ = [
     "cached_cell_dataset",
     "cell_outputs",
     "cell_row",
+    "cell_stack_key",
     "cell_status",
     "check_cell_file",
     "dataset_worst_return",
     "evaluate_idle",
     "execute_cell",
+    "execute_group",
     "idle_actions",
     "is_complete",
     "is_finished",

@@ -83,15 +83,26 @@ def reproduce(
     trainer: Trainer | None = None,
     collect: CollectFn | None = None,
     command: str | None = None,
+    stack: int = 1,
+    device: str | None = None,
 ) -> ReproduceResult:
     """Run the experiment(s) (``fig4`` ... ``table3`` or ``all``) into ``out`` and write their
-    figures, tables and ``out/report.md`` / ``out/report.html``."""
+    figures, tables and ``out/report.md`` / ``out/report.html``. ``stack``: as
+    :func:`~riskmarl.experiments.sweep.run_sweep`'s; ``device``: every training cell's
+    ``TrainConfig.device`` (None: the default, cpu)."""
     names = experiment_names(experiment)
     profile = resolve_profile(quick, epochs, eval_episodes, collect_episodes)
     n_seeds = profile.seeds if seeds is None else seeds
     check_int("--seeds", n_seeds, 1)
     out = Path(out)
     cells = experiment_cells(names, profile, n_seeds)
+    if device is not None:
+        from riskmarl.learner import check_device_name
+
+        check_device_name(device)
+        for cell in cells:
+            if cell.kind == "train":
+                cell.learner["device"] = device
     command = command or " ".join(["riskmarl", *sys.argv[1:]])
     start = time.perf_counter()
     sweep = run_sweep(
@@ -104,6 +115,7 @@ def reproduce(
         trainer=trainer,
         collect=collect,
         command=command,
+        stack=stack,
     )
     render_start = time.perf_counter()
     ledger = read_ledger(out)
@@ -114,6 +126,7 @@ def reproduce(
             "seeds": n_seeds,
             "backend": backend,
             "workers": workers,
+            "stack": stack,
             "sweep_wall_s": render_start - start,
             "finished_at": datetime.now(UTC).isoformat(timespec="seconds"),
         }

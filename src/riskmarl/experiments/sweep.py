@@ -57,8 +57,10 @@ from riskmarl.experiments.cell import (
     CELL_STATUS_FILE,
     Trainer,
     cell_row,
+    cell_stack_key,
     check_cell_file,
     execute_cell,
+    execute_group,
     is_complete,
     record_failure,
     run_dir_of,
@@ -67,6 +69,7 @@ from riskmarl.experiments.cell import (
 )
 from riskmarl.experiments.spec import CellSpec, DataParams, dataset_key, merge_cells, validate_cells
 from riskmarl.io import atomic_write_csv, atomic_write_json, remove_stale_temporaries
+from riskmarl.validation import check_int
 
 CELLS_CSV = "cells.csv"
 SWEEP_JSON = "sweep.json"
@@ -117,6 +120,7 @@ def run_sweep(
     trainer: Trainer | None = None,
     collect: CollectFn | None = None,
     command: str | None = None,
+    stack: int = 1,
 ) -> SweepResult:
     """Run every cell of ``cells`` under ``out`` and write ``out/cells.csv``.
 
@@ -130,11 +134,19 @@ def run_sweep(
     (:class:`~riskmarl.errors.ConfigError`) is refused before ``out/sweep.json`` is written and
     before any task starts. Failed cells are listed on stderr at the end, with or without
     ``progress`` (which only shows the progress bar and a line per failure as it happens).
+
+    ``stack`` > 1 (riskmarl's own learner only): training cells that share a dataset and a
+    training config but for the seed, ``lr`` and ``target_tau`` (:func:`~riskmarl.experiments.cell.cell_stack_key`)
+    run as one task of up to ``stack`` runs with a leading run dimension (:mod:`riskmarl.stacked`).
+    Each keeps its own run folder; the results are those of the cells run one by one. A group is
+    never larger than its share of the workers (the cells of a key, split evenly over the free
+    workers), so stacking does not leave workers idle.
     """
     start = time.perf_counter()
     out = Path(out)
     cells = merge_cells(cells)
     validate_cells(cells)
+    check_int("stack", stack, 1)
     if trainer is None:
         validate_for_learner(cells)
     if collect is None:
@@ -158,7 +170,7 @@ def run_sweep(
         state = SweepProgress(len(cells), done=len(cells) - len(pending), capacity=engine.capacity)
         bar = _progress_bar(len(cells), len(cells) - len(pending), progress)
         previous_term = _stop_on_sigterm()
-        _schedule(engine, out, pending, state, bar, progress, failed, trainer, collect)
+        _schedule(engine, out, pending, state, bar, progress, failed, trainer, collect, stack if trainer is None else 1)
         interrupted = False
     finally:
         if own_backend:
@@ -219,9 +231,11 @@ def _schedule(
     failed: list[dict[str, Any]],
     trainer: Trainer | None,
     collect: CollectFn | None,
+    stack: int = 1,
 ) -> None:
     """Run the ``pending`` cells on ``engine``: collections first, each cell once its dataset
-    exists; appends every failure to ``failed``."""
+    exists; appends every failure to ``failed``. ``stack`` > 1: ready cells of one stack key go
+    as one stacked task (:func:`_take_group`)."""
     root = out / "datasets"
     tasks: dict[str, _CollectionTask] = {}  # by collection key (cache.collection_of)
     ready: list[CellSpec] = []
@@ -244,7 +258,8 @@ def _schedule(
             task.data.append(data.to_dict())
         task.cells.append((cell, key))
 
-    in_flight: dict[Any, tuple[str, Any]] = {}  # handle -> ("data", collection key) or ("cell", CellSpec)
+    in_flight: dict[Any, tuple[str, Any]] = {}  # handle -> ("data", key), ("cell", CellSpec) or ("group", cells)
+    keys: dict[str, str | None] = {}  # cell name -> its stack key (computed once)
     data_queue = list(tasks)
     while data_queue or ready or in_flight:
         while len(in_flight) < engine.capacity and (data_queue or ready):
@@ -255,10 +270,15 @@ def _schedule(
                 in_flight[handle] = ("data", ckey)
                 state.collections[ckey].running = True
             else:
-                cell = ready.pop(0)
-                handle = engine.submit(execute_cell, cell.to_dict(), str(out), trainer, collect)
-                in_flight[handle] = ("cell", cell)
-                state.running[cell.name] = time.monotonic()
+                group = _take_group(ready, stack, engine.capacity - len(in_flight), keys)
+                if len(group) == 1:
+                    handle = engine.submit(execute_cell, group[0].to_dict(), str(out), trainer, collect)
+                    in_flight[handle] = ("cell", group[0])
+                else:
+                    handle = engine.submit(execute_group, [c.to_dict() for c in group], str(out), collect)
+                    in_flight[handle] = ("group", group)
+                for cell in group:
+                    state.running[cell.name] = time.monotonic()
         _show(bar, state, tasks)
         done_handles = engine.wait(list(in_flight), timeout=POLL_S)
         for handle in done_handles:
@@ -280,20 +300,45 @@ def _schedule(
                     state.failed += 1
                     _advance(bar, state)
                 continue
-            cell = item
+            group = [item] if what == "cell" else list(item)
             try:
-                result = engine.result(handle)
+                results = [engine.result(handle)] if what == "cell" else list(engine.result(handle))
             except (Exception, WorkerLost) as exc:
                 message = f"{type(exc).__name__}: {exc}"
-                record_failure(run_dir_of(out, cell), cell, message)
-                result = {"name": cell.name, "status": "failed", "error": message}
-            state.cell_ended(cell.name, result)
-            if result.get("status") == "failed":
-                failed.append({"name": cell.name, "error": result.get("error", "")})
-                if bar is None and progress:
-                    print(f"riskmarl: cell {cell.name} failed: {result.get('error', '')}", file=sys.stderr)
-            _advance(bar, state)
+                results = []
+                for cell in group:
+                    record_failure(run_dir_of(out, cell), cell, message)
+                    results.append({"name": cell.name, "status": "failed", "error": message})
+            for cell, result in zip(group, results, strict=True):
+                state.cell_ended(cell.name, result)
+                if result.get("status") == "failed":
+                    failed.append({"name": cell.name, "error": result.get("error", "")})
+                    if bar is None and progress:
+                        print(f"riskmarl: cell {cell.name} failed: {result.get('error', '')}", file=sys.stderr)
+                _advance(bar, state)
         _show(bar, state, tasks)
+
+
+def _take_group(ready: list[CellSpec], stack: int, free: int, keys: dict[str, str | None]) -> list[CellSpec]:
+    """Remove from ``ready`` and return the next task's cells: the first ready cell and, with
+    ``stack`` > 1, up to ``stack - 1`` more of its stack key, at most its even share of the
+    ``free`` workers (``ceil(cells of the key / free)``), so that no worker waits idle while a
+    group holds the cells it could have run."""
+    first = ready.pop(0)
+    if stack <= 1:
+        return [first]
+    for cell in (first, *ready):
+        if cell.name not in keys:
+            keys[cell.name] = cell_stack_key(cell)
+    key = keys[first.name]
+    if key is None:
+        return [first]
+    same = [c for c in ready if keys[c.name] == key]
+    size = min(stack, math.ceil((len(same) + 1) / max(1, free)))
+    group = [first, *same[: size - 1]]
+    for cell in group[1:]:
+        ready.remove(cell)
+    return group
 
 
 def _stop_on_sigterm() -> Any:
