@@ -133,21 +133,26 @@ class Rollout:
         return int(self.test_reward.shape[1])
 
     def episode_slice(self, start: int, stop: int) -> Rollout:
-        """The episodes ``start .. stop - 1`` of the batch, as a rollout of their own."""
-        cut = slice(start, stop)
+        """The episodes ``start .. stop - 1`` of the batch, as a rollout of their own. The arrays are
+        contiguous copies: numpy's sums then run in the order they run on a rollout of those
+        episodes alone (a strided view can sum in another order, and differ in the last digit)."""
+
+        def cut(a: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(a[:, start:stop])
+
         return Rollout(
             env_config=self.env_config,
             seed=self.seed,
-            test_reward=self.test_reward[:, cut],
-            reward=self.reward[:, cut],
-            mean_aoi=self.mean_aoi[:, cut],
-            sum_power=self.sum_power[:, cut],
-            sum_power_w=self.sum_power_w[:, cut],
-            penalty=self.penalty[:, cut],
-            in_risk_region=self.in_risk_region[:, cut],
-            risk_event=self.risk_event[:, cut],
-            actions=self.actions[:, cut],
-            positions=None if self.positions is None else self.positions[:, cut],
+            test_reward=cut(self.test_reward),
+            reward=cut(self.reward),
+            mean_aoi=cut(self.mean_aoi),
+            sum_power=cut(self.sum_power),
+            sum_power_w=cut(self.sum_power_w),
+            penalty=cut(self.penalty),
+            in_risk_region=cut(self.in_risk_region),
+            risk_event=cut(self.risk_event),
+            actions=cut(self.actions),
+            positions=None if self.positions is None else cut(self.positions),
         )
 
     def episode_returns(self) -> np.ndarray:

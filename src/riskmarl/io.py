@@ -154,11 +154,16 @@ def atomic_torch_save(obj: Any, path: PathLike) -> Path:
     The object is serialised in memory first, so that a full disk surfaces as the ``OSError`` of a
     plain write (torch's own writer reports it as a ``RuntimeError``).
     """
+    return atomic_write_bytes(path, torch_bytes(obj))
+
+
+def torch_bytes(obj: Any) -> bytes:
+    """``torch.save(obj)`` into memory: the bytes of the file it would write."""
     import torch
 
     buf = io.BytesIO()
     torch.save(obj, buf)
-    return atomic_write_bytes(path, buf.getvalue())
+    return buf.getvalue()
 
 
 # ------------------------------------------------------------------------------------ metrics.csv
@@ -282,5 +287,6 @@ __all__ = [
     "remove_stale_temporaries",
     "temporary_dir",
     "temporary_path",
+    "torch_bytes",
     "write_metrics_csv",
 ]

@@ -61,9 +61,11 @@ from riskmarl.errors import CheckpointError, ConfigError, StorageError
 from riskmarl.evaluate import METRIC_KEYS
 from riskmarl.io import (
     atomic_torch_save,
+    atomic_write_bytes,
     atomic_write_json,
     is_temporary,
     remove_stale_temporaries,
+    torch_bytes,
     write_metrics_csv,
 )
 from riskmarl.policy import POLICY_FORMAT, load_tagged, read_format_tag
@@ -541,9 +543,12 @@ class RunFolder:
             "history": history,
             "best": best,
         }
-        if is_best:
-            atomic_torch_save(blob, self.best_path)
-        atomic_torch_save(blob, self.last_path)
+        if is_best:  # serialised once, written twice (two files: changing one never changes the other)
+            data = torch_bytes(blob)
+            atomic_write_bytes(self.best_path, data)
+            atomic_write_bytes(self.last_path, data)
+        else:
+            atomic_torch_save(blob, self.last_path)
         self.metrics.write(history)
         if self._tensorboard is not None:
             self._tensorboard.log(row)

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import torch
 
+from riskmarl.envs import get_preset
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import rollout, rollout_many
 from riskmarl.io import read_metrics_csv
@@ -153,12 +154,16 @@ def test_stacked_learner_keeps_each_learner_usable(tiny_env: Any) -> None:
     assert torch.equal(stacked.stacked[name][1], p)
 
 
-def test_rollout_many_equals_one_rollout_per_policy(tiny_env: Any) -> None:
-    learners = [OfflineLearner.for_env(tiny().learner, tiny_env, seed=s) for s in (0, 1, 2)]
+def test_rollout_many_equals_one_rollout_per_policy() -> None:
+    # Table III's scenario and a training run's 100 test episodes of 100 steps: enough for numpy's
+    # pairwise sums to depend on the memory layout (a strided slice of the batch sums in another
+    # order than the rollout alone, and its mean power then differs in the last digit)
+    env = get_preset("paper-3uav")
+    learners = [OfflineLearner.for_env(tiny().learner, env, seed=s) for s in range(5)]
     actors = [learner.actor() for learner in learners]
-    many = rollout_many(actors, tiny_env, episodes=6, seed=50)
+    many = rollout_many(actors, env, episodes=100, seed=50)
     for actor, got in zip(actors, many, strict=True):
-        alone = rollout(actor, tiny_env, episodes=6, seed=50)
+        alone = rollout(actor, env, episodes=100, seed=50)
         assert got.metrics() == alone.metrics()
         assert np.array_equal(got.actions, alone.actions)
         assert np.array_equal(got.test_reward, alone.test_reward)
