@@ -201,15 +201,19 @@ class StackedLearner:
             t.grad = None
         terms = self.loss(fields)
         terms.total.sum().backward()
+        self.share_gradients()
+        for learner in self.learners:
+            learner.apply_gradients()
+        return terms
+
+    def share_gradients(self) -> None:
+        """Give each learner's parameter its run's slice of the stacked gradient (a view)."""
         for name, params in self._owned.items():
             grad = self.stacked[name].grad
             if grad is None:
                 continue
             for r, p in enumerate(params):
                 p.grad = grad[r]
-        for learner in self.learners:
-            learner.apply_gradients()
-        return terms
 
     def train_epoch(self, data: Transitions, rngs: Sequence[np.random.Generator]) -> list[dict[str, float]]:
         """One pass over the data for every run, each in its own shuffled order
@@ -282,24 +286,53 @@ def train_stacked(
             bar = stack.enter_context(_progress_bar(total, done, f"{first.algo} x{len(runs)}", progress))
             active: list[RunState] = []
             stacked: StackedLearner | None = None
+            failures: dict[int, Exception] = {}
             while True:
-                now = [run for run in runs if not run.finished]
+                now = [run for k, run in enumerate(runs) if not run.finished and k not in failures]
                 if not now:
                     break
-                if now != active:  # a run finished: restack the others
+                if now != active:  # a run finished (or failed): restack the others
                     active, stacked = now, StackedLearner([run.learner for run in now])
                 assert stacked is not None
-                _stacked_epoch(stacked, active, bar)
-        return [run.finish() for run in runs]
+                for run, exc in _stacked_epoch(stacked, active, bar):
+                    failures[runs.index(run)] = exc
+        summaries = [None if k in failures else run.finish() for k, run in enumerate(runs)]
+    if failures:
+        raise StackedRunsFailed(failures, summaries)
+    return summaries  # type: ignore[return-value]
 
 
-def _stacked_epoch(stacked: StackedLearner, runs: list[RunState], bar: Any) -> None:
-    """One epoch of every active run: the stacked pass, the evaluation as one batch, the files."""
+class StackedRunsFailed(ConfigError):
+    """Some runs of a stacked job stopped (a non-finite loss); the others finished.
+
+    ``failures``: the index of each failed run and its error; ``summaries``: every run's summary
+    (None for the failed ones)."""
+
+    def __init__(self, failures: dict[int, Exception], summaries: list[dict[str, Any] | None]) -> None:
+        first = next(iter(failures.values()))
+        super().__init__(f"{len(failures)} of {len(summaries)} stacked runs failed (first: {first})")
+        self.failures = failures
+        self.summaries = summaries
+
+
+def _stacked_epoch(stacked: StackedLearner, runs: list[RunState], bar: Any) -> list[tuple[RunState, Exception]]:
+    """One epoch of every active run: the stacked pass, the evaluation as one batch, the files.
+    A run whose epoch loss stops it (:meth:`~riskmarl.learner.RunState.check_loss`) is returned
+    with its error and records nothing; the others go on."""
     t0 = time.perf_counter()
     losses = stacked.train_epoch(runs[0].data, [run.shuffle for run in runs])
     train_s = (time.perf_counter() - t0) / len(runs)
+    failed: list[tuple[RunState, Exception]] = []
     for run, loss in zip(runs, losses, strict=True):
-        run.check_loss(loss)
+        try:
+            run.check_loss(loss)
+        except ConfigError as exc:
+            failed.append((run, exc))
+    if failed:
+        keep = [k for k, run in enumerate(runs) if all(run is not f for f, _ in failed)]
+        runs, losses = [runs[k] for k in keep], [losses[k] for k in keep]
+        if not runs:
+            return failed
     t1 = time.perf_counter()
     actors = [run.learner.actor() for run in runs]
     if runs[0].is_uav:
@@ -314,6 +347,7 @@ def _stacked_epoch(stacked: StackedLearner, runs: list[RunState], bar: Any) -> N
     bar.update(len(runs))
     best = max(metrics, key=lambda m: m["return_avg"])
     bar.set_postfix(best_ret=f"{best['return_avg']:.4f}", runs=len(runs))
+    return failed
 
 
-__all__ = ["PER_RUN_FIELDS", "StackedLearner", "can_stack", "stack_key", "train_stacked"]
+__all__ = ["PER_RUN_FIELDS", "StackedLearner", "StackedRunsFailed", "can_stack", "stack_key", "train_stacked"]

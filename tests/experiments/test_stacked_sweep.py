@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from riskmarl.cli import main
+from riskmarl.errors import ConfigError
 from riskmarl.experiments.cell import cell_stack_key
 from riskmarl.experiments.spec import CellSpec
 from riskmarl.experiments.sweep import _take_group
@@ -87,3 +88,24 @@ def test_a_killed_stacked_sweep_resumes_to_the_same_numbers(tmp_path: Path) -> N
     assert all(len(rows) < 12 for rows in cut.values())  # it was killed mid-training
     assert subprocess.run(cmd, capture_output=True, timeout=600).returncode == 0
     assert runs(out) == runs(tmp_path / "reference")
+
+
+def test_a_stacked_task_fails_only_the_cell_that_stops(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from riskmarl.experiments.cell import cell_status, execute_group, run_dir_of
+    from riskmarl.learner import RunState
+
+    original = RunState.check_loss
+
+    def diverges(self: RunState, losses: dict[str, float]) -> None:
+        if self.config.seed == 1:
+            raise ConfigError("loss: became nan in epoch 1; allowed: a finite loss (try a smaller lr)")
+        original(self, losses)
+
+    monkeypatch.setattr(RunState, "check_loss", diverges)
+    data = {"episodes": 10, "behaviour": "random"}
+    cells = [CellSpec(algo="ma-ciqr", seed=s, data=data, learner={"epochs": 2, "eval_episodes": 5}) for s in range(3)]
+    results = execute_group([c.to_dict() for c in cells], str(tmp_path))
+    assert [r["status"] for r in results] == ["done", "failed", "done"]
+    assert "nan" in results[1]["error"]
+    assert cell_status(run_dir_of(tmp_path, cells[1]))["status"] == "failed"
+    assert (run_dir_of(tmp_path, cells[0]) / "summary.json").is_file()

@@ -22,9 +22,18 @@ from riskmarl.envs import get_preset
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import rollout, rollout_many
 from riskmarl.io import read_metrics_csv
-from riskmarl.learner import OfflineLearner, TrainConfig, load_checkpoint, train, train_config
+from riskmarl.learner import (
+    OfflineLearner,
+    RunState,
+    TrainConfig,
+    check_device_name,
+    load_checkpoint,
+    resolve_device,
+    train,
+    train_config,
+)
 from riskmarl.policy import load_policy
-from riskmarl.stacked import StackedLearner, can_stack, stack_key, train_stacked
+from riskmarl.stacked import StackedLearner, StackedRunsFailed, can_stack, stack_key, train_stacked
 
 TIMINGS = ("train_s", "eval_s")
 #: QMIX's mixer is made of ``nn.Linear`` layers, which under ``vmap`` run as one batched matmul
@@ -167,3 +176,45 @@ def test_rollout_many_equals_one_rollout_per_policy() -> None:
         assert got.metrics() == alone.metrics()
         assert np.array_equal(got.actions, alone.actions)
         assert np.array_equal(got.test_reward, alone.test_reward)
+
+
+def test_device_names_and_the_cpu_fallback(tmp_path: Path, tiny_dataset: Any) -> None:
+    assert resolve_device("cpu") == torch.device("cpu")
+    for bad in ("gpu", "cuda:x", "", 3):
+        with pytest.raises(ConfigError, match="is not a device"):
+            check_device_name(bad)
+        with pytest.raises(ConfigError, match="is not a device"):
+            tiny().replace(device=bad)
+    if not torch.cuda.is_available():
+        assert resolve_device("auto") == torch.device("cpu")
+        with pytest.raises(ConfigError, match="sees no GPU"):
+            resolve_device("cuda")
+        with pytest.raises(ConfigError, match="sees no GPU"):
+            train(tiny(epochs=1).replace(device="cuda:0"), tmp_path / "gpu", dataset=tiny_dataset, progress=False)
+    summary = train(tiny(epochs=1).replace(device="auto"), tmp_path / "auto", dataset=tiny_dataset, progress=False)
+    assert summary["device"] == str(resolve_device("auto"))
+    # a run may be resumed on another device: device is one of the resumable fields
+    train(tiny(epochs=2).replace(device="cpu"), tmp_path / "auto", resume=True, dataset=tiny_dataset, progress=False)
+
+
+def test_a_run_stopped_by_its_loss_leaves_the_stack_and_the_others_go_on(
+    tmp_path: Path, tiny_dataset: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    configs = [tiny(epochs=3, seed=s) for s in (0, 1, 2)]
+    for c in (configs[0], configs[2]):
+        train(c, tmp_path / f"alone{c.seed}", dataset=tiny_dataset, progress=False)
+    original = RunState.check_loss
+
+    def diverges(self: RunState, losses: dict[str, float]) -> None:
+        if self.config.seed == 1 and len(self.history) == 1:  # run 1's epoch 2: as a non-finite loss
+            raise ConfigError("loss: became nan in epoch 2; allowed: a finite loss (try a smaller lr)")
+        original(self, losses)
+
+    monkeypatch.setattr(RunState, "check_loss", diverges)
+    with pytest.raises(StackedRunsFailed, match="1 of 3 stacked runs failed") as info:
+        train_stacked(configs, [tmp_path / f"stack{c.seed}" for c in configs], dataset=tiny_dataset, progress=False)
+    assert list(info.value.failures) == [1] and "nan" in str(info.value.failures[1])
+    assert info.value.summaries[1] is None and info.value.summaries[0] is not None
+    for seed in (0, 2):  # the others are exactly what they are alone
+        assert_same_run(tmp_path / f"alone{seed}", tmp_path / f"stack{seed}")
+    assert len(rows(tmp_path / "stack1")) == 1  # the stopped run kept its first epoch, resumable

@@ -573,10 +573,11 @@ def execute_group(
 
 def _train_group(cells: list[CellSpec], out: Path, collect: CollectFn | None) -> dict[str, dict[str, Any]]:
     """The stacked training of ``cells`` (locked, none finished) and their extras."""
-    from riskmarl.stacked import train_stacked
+    from riskmarl.stacked import StackedRunsFailed, train_stacked
 
     start = time.perf_counter()
     dirs = [run_dir_of(out, c) for c in cells]
+    stopped: dict[int, Exception] = {}
     try:
         for cell, run_dir in zip(cells, dirs, strict=True):
             check_cell_file(run_dir, cell)
@@ -587,7 +588,10 @@ def _train_group(cells: list[CellSpec], out: Path, collect: CollectFn | None) ->
         dataset = ensure_dataset(out / "datasets", cells[0].env_config(), cells[0].data_params(), collect=collect)
         configs = [build_train_config(c, dataset) for c in cells]
         resume = [(d / "config.json").is_file() for d in dirs]
-        train_stacked(configs, dirs, resume=resume, overwrite=[not r for r in resume], progress=False)
+        try:
+            train_stacked(configs, dirs, resume=resume, overwrite=[not r for r in resume], progress=False)
+        except StackedRunsFailed as partial:  # some runs stopped; the others finished
+            stopped = partial.failures
     except Exception as exc:
         message = f"{type(exc).__name__}: {exc}".splitlines()[0][:500]
         wall = time.perf_counter() - start
@@ -596,9 +600,11 @@ def _train_group(cells: list[CellSpec], out: Path, collect: CollectFn | None) ->
         return {c.name: {"name": c.name, "status": "failed", "error": message, "wall_s": wall} for c in cells}
     results = {}
     share = (time.perf_counter() - start) / len(cells)
-    for cell, run_dir in zip(cells, dirs, strict=True):
+    for k, (cell, run_dir) in enumerate(zip(cells, dirs, strict=True)):
         extra_start = time.perf_counter()
         try:
+            if k in stopped:
+                raise stopped[k]
             if not is_finished(run_dir):
                 raise CheckpointError(f"{run_dir}: training returned but wrote no {SUMMARY_FILE}")
             for extra in cell_outputs(cell, run_dir):
