@@ -7,13 +7,14 @@ call of :func:`riskmarl.stacked.train_stacked` (the same R folders' worth, one b
 Both write every file a sweep cell writes (checkpoints, ``metrics.csv``, ``policy.pt``), so the
 times are whole-epoch times: gradient steps, the 100-episode evaluation and the epoch's files.
 
-Printed per R: seconds per run-epoch of each path, the ratio, and the split of the stacked
-path's epoch into gradient steps (``train_s``), evaluation (``eval_s``) and the rest (the files,
-the actors' construction). The two paths' ``metrics.csv`` are compared (timing columns aside):
+Both paths are warmed up first (one run of each). Printed per R: seconds per run-epoch of each
+path, the ratio, and the split of the stacked path's epoch into gradient steps (``train_s``),
+evaluation (``eval_s``) and the rest (the files, the actors' construction, each run's one-off
+setup spread over its epochs). The two paths' ``metrics.csv`` are compared (timing columns aside):
 the line says whether they are identical. The device the networks ran on is printed first
 (``--device``: cpu, cuda or auto; the environment always steps on the CPU).
 
-    python benchmarks/stacked.py [--runs 1 2 5 10] [--epochs 3] [--algo ma-ccqr] [--device cpu]
+    python benchmarks/stacked.py [--runs 1 2 5 10] [--epochs 5] [--algo ma-ccqr] [--device cpu]
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ def metrics(run: Path) -> list[dict[str, str]]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, nargs="+", default=[1, 2, 5, 10])
-    ap.add_argument("--epochs", type=int, default=3)
+    ap.add_argument("--epochs", type=int, default=5)
     ap.add_argument("--algo", default="ma-ccqr")
     ap.add_argument("--scenario", default="paper-3uav")
     ap.add_argument("--fraction", type=float, default=0.06)
@@ -59,6 +60,9 @@ def main() -> None:
     path = collect_dataset(env, work / "d.h5", behaviour="random", fraction=args.fraction, progress=False)
     dataset = load_dataset(path)
     print(f"{args.algo} on {args.scenario}, {len(dataset.rewards)} transitions, {args.epochs} epochs per run")
+    warm = train_config(args.algo, path, epochs=1, seed=99, tensorboard=False, device=args.device)
+    train(warm, work / "warm-up", dataset=dataset, progress=False)  # the process's first run pays one-off costs
+    train_stacked([warm, warm.replace(seed=98)], [work / "warm-a", work / "warm-b"], dataset=dataset, progress=False)
     print(f"{'R':>3} {'alone s/run-epoch':>18} {'stacked':>8} {'ratio':>6}   stacked split (train / eval / rest)  same")
     for r in args.runs:
         configs = [

@@ -205,6 +205,7 @@ def train_config(
     select_by: Literal["return_avg", "return_cvar"] = "return_avg",
     threads: int = 1,
     tensorboard: bool = True,
+    device: str = "cpu",
     **learner_overrides: Any,
 ) -> TrainConfig:
     """A :class:`TrainConfig` from a preset name, with learner fields overridden by keyword."""
@@ -221,6 +222,7 @@ def train_config(
         select_by=select_by,
         threads=threads,
         tensorboard=tensorboard,
+        device=device,
     )
 
 
