@@ -481,10 +481,43 @@ class OfflineLearner:
         """The mini-batch loss (:func:`riskmarl.losses.offline_loss`) with gradients to the online net."""
         return self.loss_at(batch, self.sample_fractions(len(batch)))
 
-    def loss_at(self, batch: Transitions, fractions: tuple[torch.Tensor, torch.Tensor] | None) -> LossTerms:
+    def loss_constants(self) -> dict[str, torch.Tensor]:
+        """The tensors the loss reads besides the networks and the batch, by name: the conservative
+        weight ``cql_alpha`` (0-d), the fixed head's fractions ``taus [N]`` and next-action weights
+        ``next_weights [N]`` (where not the plain mean), the implicit head's ``acting_fractions
+        [K]``. :class:`riskmarl.stacked.StackedLearner` stacks them, so that stacked runs may differ
+        in alpha and xi."""
+        out = {"cql_alpha": torch.tensor(float(self.config.cql_alpha), device=self.device)}
+        if self.implicit:
+            out["acting_fractions"] = self.acting_fractions
+        else:
+            out["taus"] = self.taus
+            if self.next_weights is not None:
+                out["next_weights"] = self.next_weights
+        return out
+
+    def loss_at(
+        self,
+        batch: Transitions,
+        fractions: tuple[torch.Tensor, torch.Tensor] | None,
+        constants: dict[str, torch.Tensor] | None = None,
+    ) -> LossTerms:
         """:meth:`loss` with the implicit head's fractions given (:meth:`sample_fractions`): a pure
         function of the networks' parameters and its inputs, so that
-        :class:`riskmarl.stacked.StackedLearner` can map it over stacked runs."""
+        :class:`riskmarl.stacked.StackedLearner` can map it over stacked runs. ``constants``
+        (:meth:`loss_constants`, one run's slice of the stacked ones) replace the learner's own;
+        a ``cql_alpha`` tensor there must be > 0 exactly when the config's is."""
+        self._constants = constants
+        try:
+            return self._loss_at(batch, fractions)
+        finally:
+            self._constants = None
+
+    def _constant(self, name: str, own: Any) -> Any:
+        given = getattr(self, "_constants", None)
+        return own if given is None or name not in given else given[name]
+
+    def _loss_at(self, batch: Transitions, fractions: tuple[torch.Tensor, torch.Tensor] | None) -> LossTerms:
         if self.has_action_masks and (batch.action_masks is None or batch.next_action_masks is None):
             raise DatasetError("action_masks: the env has action masks, the transitions hold none")
         if self.config.objective == "bc":
@@ -495,12 +528,12 @@ class OfflineLearner:
         values = self.net(batch.observations)  # [B, I, A, N]
         with torch.no_grad():
             target_next = self.target(batch.next_observations)  # [B, I, A, N]
-            weights, next_masks = self.next_weights, batch.next_action_masks
+            weights, next_masks = self._constant("next_weights", self.next_weights), batch.next_action_masks
             if weights is None and next_masks is None:
                 next_actions = None
             else:  # the argmax of the training measure over the allowed next actions
                 next_actions = masked_greedy_actions(target_next, weights, next_masks)
-        return self._offline_loss(batch, values, target_next, self.taus, next_actions)
+        return self._offline_loss(batch, values, target_next, self._constant("taus", self.taus), next_actions)
 
     def _implicit_loss(self, batch: Transitions, taus: torch.Tensor, target_taus: torch.Tensor) -> LossTerms:
         """IQN's loss: sampled fractions for the prediction and the target (Dabney et al. 2018, eq. (3))."""
@@ -509,7 +542,8 @@ class OfflineLearner:
         values = net(batch.observations, taus)  # [B, I, A, N]
         with torch.no_grad():
             psi = target.features(batch.next_observations)  # [I, B, H]
-            w, bias = target.folded_head(self.acting_fractions)  # the measure at the K acting fractions
+            # the measure at the K acting fractions
+            w, bias = target.folded_head(self._constant("acting_fractions", self.acting_fractions))
             next_scores = torch.baddbmm(bias, psi, w)  # [I, B, A]
             if batch.next_action_masks is not None:  # the argmax over the allowed next actions
                 next_scores = next_scores.masked_fill(~batch.next_action_masks.transpose(0, 1), float("-inf"))
@@ -547,7 +581,7 @@ class OfflineLearner:
             taus=taus,
             gamma=cfg.gamma,
             mixing=cfg.mixing,
-            cql_alpha=0.0 if counterfactual else cfg.cql_alpha,
+            cql_alpha=0.0 if counterfactual else self._constant("cql_alpha", cfg.cql_alpha),
             report_penalty=not counterfactual,
             huber_kappa=cfg.huber_kappa,
             next_actions=next_actions,
@@ -586,7 +620,8 @@ class OfflineLearner:
         cql = counterfactual_penalty(
             values, batch.actions, mix_fn, weights, batch.action_masks, over_quantiles=over, counterfactual=cf
         )
-        return LossTerms(total=terms.total + cfg.cql_alpha * cql, td=terms.td, cql=cql.detach())
+        alpha = self._constant("cql_alpha", cfg.cql_alpha)
+        return LossTerms(total=terms.total + alpha * cql, td=terms.td, cql=cql.detach())
 
     def _mixers(self, batch: Transitions) -> tuple[Mixer | None, Mixer | None]:
         """The online and target QMIX mixers bound to the batch's states and next states (qmix only)."""

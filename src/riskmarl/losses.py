@@ -264,7 +264,7 @@ def offline_loss(
     taus: torch.Tensor,
     gamma: float,
     mixing: Mixing,
-    cql_alpha: float,
+    cql_alpha: float | torch.Tensor,
     huber_kappa: float = 1.0,
     report_penalty: bool = True,
     next_actions: torch.Tensor | None = None,
@@ -339,14 +339,16 @@ def offline_loss(
     )
     td = td_per.sum(dim=1).mean()
     over_quantiles: Literal["mean", "sum"] = "sum" if quantile_loss == "published-code" else "mean"
-    if cql_alpha > 0:
+    # a tensor alpha: stacked runs' own weights (riskmarl.stacked), all > 0 by construction
+    penalised = True if isinstance(cql_alpha, torch.Tensor) else cql_alpha > 0
+    if penalised:
         cql = conservative_penalty(values, actions, over_quantiles, masks).sum(dim=1).mean()
     elif report_penalty:  # still reported; no gradient needed
         with torch.no_grad():
             cql = conservative_penalty(values, actions, over_quantiles, masks).sum(dim=1).mean()
     else:  # alpha = 0 and nobody reads it (the online behaviour DQN): skip the log-sum-exp
         cql = torch.zeros((), dtype=values.dtype)
-    total = 0.5 * td + cql_alpha * cql if cql_alpha > 0 else 0.5 * td
+    total = 0.5 * td + cql_alpha * cql if penalised else 0.5 * td
     return LossTerms(total=total, td=td.detach(), cql=cql.detach())
 
 

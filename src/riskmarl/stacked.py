@@ -25,8 +25,14 @@ computes. On this machine's PyTorch the results are bit for bit the same (the te
 other hardware, so the tests state the tolerance they would accept.
 
 What must match for runs to stack (:func:`stack_key`): the dataset, the network shape and every
-learner field except ``lr`` and ``target_tau``, which only enter step 5 (alpha, xi, N and the
-risk measure enter the vmapped loss as Python constants). CFCQL's behaviour estimate (a second
+learner field except ``lr`` and ``target_tau``, which only enter step 5, and ``cql_alpha``,
+``risk_level`` (xi) and ``risk``, which enter the loss only through tensors (the penalty's
+weight, the fixed head's fractions and next-action weights, the implicit head's acting
+fractions: :meth:`~riskmarl.learner.OfflineLearner.loss_constants`) that are stacked and mapped
+over as well. So MA-CCQR and MA-CCQR-CVaR (xi = 1 and 0.15) stack, and an alpha sweep does.
+Alpha must be positive for all runs of a stack or for none (the loss computes the penalty with a
+gradient or without), and a fixed head's next action the plain mean of its quantiles for all or
+for none. CFCQL's behaviour estimate (a second
 network with its own optimiser, ``cql_penalty="counterfactual"`` with a temperature > 0) does not
 stack; :func:`can_stack` says so.
 
@@ -54,15 +60,20 @@ from riskmarl.errors import ConfigError
 from riskmarl.evaluate import rollout_many, torch_threads
 from riskmarl.learner import OfflineLearner, RunState, TrainConfig, Transitions, _progress_bar
 from riskmarl.losses import LossTerms
+from riskmarl.risk import head_weights, parse_risk
 
 if TYPE_CHECKING:
     from riskmarl.data.dataset import OfflineDataset
 
-#: Learner fields that may differ between stacked runs: they act only after the loss (each run's
-#: own Adam learning rate and target rate).
-PER_RUN_FIELDS = ("lr", "target_tau")
-#: Run fields that may differ between stacked runs (everything else of the TrainConfig must match).
-PER_RUN_TRAIN_FIELDS = ("seed", "tensorboard")
+#: Learner fields that may differ between stacked runs: ``lr`` and ``target_tau`` act only after the
+#: loss (each run's own Adam and soft update); ``cql_alpha``, ``risk_level`` (xi) and ``risk`` enter
+#: the loss only through tensors (:meth:`~riskmarl.learner.OfflineLearner.loss_constants`) that are
+#: stacked too. Alpha must be > 0 for all of them or for none, and a fixed head's next-action
+#: weights the plain mean for all or for none (:func:`stack_key` keeps those two facts).
+PER_RUN_FIELDS = ("lr", "target_tau", "cql_alpha", "risk_level", "risk")
+#: Run fields that may differ between stacked runs (the preset name is only recorded; everything
+#: else of the TrainConfig must match).
+PER_RUN_TRAIN_FIELDS = ("algo", "seed", "tensorboard")
 
 _FIELDS = (
     "observations",
@@ -96,6 +107,10 @@ def stack_key(config: TrainConfig) -> str:
     learner = dict(train.pop("learner"))
     for name in PER_RUN_FIELDS:
         learner.pop(name, None)
+    cfg = config.learner
+    learner["cql_alpha > 0"] = cfg.cql_alpha > 0  # the loss's branch: the penalty with a gradient or not
+    if cfg.quantile_head == "fixed":  # the next action: the plain mean of the quantiles, or weights
+        learner["mean next action"] = head_weights(parse_risk(cfg.risk), cfg.n_quantiles, cfg.risk_level) is None
     return json.dumps({"train": train, "learner": learner}, sort_keys=True, default=str)
 
 
@@ -113,9 +128,12 @@ class _LossModule(torch.nn.Module):
             self.target_mixer = learner.target_mixer
 
     def forward(
-        self, fields: tuple[torch.Tensor | None, ...], fractions: tuple[torch.Tensor, torch.Tensor] | None
+        self,
+        fields: tuple[torch.Tensor | None, ...],
+        fractions: tuple[torch.Tensor, torch.Tensor] | None,
+        constants: dict[str, torch.Tensor],
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        terms = self.learner[0].loss_at(Transitions(*fields), fractions)  # type: ignore[arg-type]
+        terms = self.learner[0].loss_at(Transitions(*fields), fractions, constants)  # type: ignore[arg-type]
         return terms.total, terms.td, terms.cql
 
 
@@ -140,17 +158,29 @@ class StackedLearner:
             raise ConfigError("learners: expected at least one learner to stack")
         self.learners = list(learners)
         first = self.learners[0]
-        for other in self.learners[1:]:
+        constants = [learner.loss_constants() for learner in self.learners]
+        for other, own in zip(self.learners[1:], constants[1:], strict=True):
             if other.spec != first.spec or other.state_dim != first.state_dim:
                 raise ConfigError(f"learners: network shapes differ ({other.spec} vs {first.spec}); they do not stack")
             a, b = other.config.to_dict(), first.config.to_dict()
             differ = sorted(k for k in a if a[k] != b[k] and k not in PER_RUN_FIELDS)
+            if (other.config.cql_alpha > 0) != (first.config.cql_alpha > 0):
+                differ.append("cql_alpha (> 0 for some runs, 0 for others)")
+            if own.keys() != constants[0].keys():
+                differ.append("risk / risk_level (the next action is the plain mean for some runs only)")
             if differ:
                 raise ConfigError(f"learners: the fields {', '.join(differ)} differ; only {PER_RUN_FIELDS} may")
         for learner in self.learners:
             if learner.behaviour is not None:
                 raise ConfigError("learners: CFCQL's behaviour estimate (cfcql_temperature > 0) does not stack")
         self._module = _LossModule(first)
+        #: each loss constant of the runs, stacked [R, ...]; alpha only where it is > 0 (the loss
+        #: then takes the branch it takes alone; alpha 0 stays the config's Python 0).
+        self.constants = {
+            name: torch.stack([c[name] for c in constants])
+            for name in constants[0]
+            if name != "cql_alpha" or first.config.cql_alpha > 0
+        }
         #: name (as in ``_module``) -> the stacked tensor [R, ...]; online ones require gradients.
         self.stacked: dict[str, torch.Tensor] = {}
         #: name -> each learner's own parameter object (a view of the stacked tensor).
@@ -176,8 +206,9 @@ class StackedLearner:
         params: dict[str, torch.Tensor],
         fields: tuple[torch.Tensor | None, ...],
         fractions: tuple[torch.Tensor, torch.Tensor] | None,
+        constants: dict[str, torch.Tensor],
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        out = functional_call(self._module, params, (fields, fractions), strict=True)
+        out = functional_call(self._module, params, (fields, fractions, constants), strict=True)
         return out  # type: ignore[no-any-return]
 
     def batch(self, data: Transitions, index: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
@@ -191,8 +222,9 @@ class StackedLearner:
         fractions = None
         if drawn[0] is not None:  # each run's own draws, stacked: [R, B or 1, N] and [R, B or 1, N']
             fractions = (torch.stack([d[0] for d in drawn]), torch.stack([d[1] for d in drawn]))  # type: ignore[index]
-        in_dims = (0, tuple(None if f is None else 0 for f in fields), None if fractions is None else (0, 0))
-        total, td, cql = vmap(self._one_loss, in_dims=in_dims, randomness="error")(self.stacked, fields, fractions)
+        in_dims = (0, tuple(None if f is None else 0 for f in fields), None if fractions is None else (0, 0), 0)
+        loss = vmap(self._one_loss, in_dims=in_dims, randomness="error")
+        total, td, cql = loss(self.stacked, fields, fractions, self.constants)
         return LossTerms(total=total, td=td, cql=cql)
 
     def update(self, fields: tuple[torch.Tensor | None, ...]) -> LossTerms:
@@ -257,7 +289,9 @@ def train_stacked(
         )
     keys = {stack_key(c) for c in configs}
     if len(keys) != 1:
-        raise ConfigError("configs: the runs differ in more than their seed, lr and target_tau; they do not stack")
+        raise ConfigError(
+            f"configs: the runs differ in more than their seed and {', '.join(PER_RUN_FIELDS)}; they do not stack"
+        )
     reasons = {why for c in configs if (why := can_stack(c)) is not None}
     if reasons:
         raise ConfigError(f"configs: these runs do not stack: {reasons.pop()}")

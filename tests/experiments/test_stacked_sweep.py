@@ -50,9 +50,10 @@ def test_groups_share_a_key_and_split_over_the_free_workers() -> None:
     cells.append(CellSpec(algo="online-dqn", seed=0, kind="behaviour"))
     assert cell_stack_key(cells[0]) == cell_stack_key(cells[4]) != cell_stack_key(cells[5])
     assert cell_stack_key(cells[-2]) is None and cell_stack_key(cells[-1]) is None
-    other_lr = CellSpec(algo="ma-ccqr", seed=0, learner={"epochs": 2, "lr": 0.01})
-    other_alpha = CellSpec(algo="ma-ccqr", seed=0, learner={"epochs": 2, "cql_alpha": 2.0})
-    assert cell_stack_key(other_lr) == cell_stack_key(cells[0]) != cell_stack_key(other_alpha)
+    other_lr = CellSpec(algo="ma-ccqr", seed=0, learner={"epochs": 2, "lr": 0.01, "cql_alpha": 2.0})
+    cvar = CellSpec(algo="ma-ccqr-cvar", seed=0, learner={"epochs": 2})
+    other_n = CellSpec(algo="ma-ccqr", seed=0, learner={"epochs": 2, "n_quantiles": 4})
+    assert cell_stack_key(other_lr) == cell_stack_key(cells[0]) == cell_stack_key(cvar) != cell_stack_key(other_n)
     ready, keys = list(cells), {}
     first = _take_group(ready, 8, 2, keys)  # 5 cells of ma-ccqr, 2 free workers: 3 now, 2 for the other
     assert [c.seed for c in first] == [0, 1, 2] and {c.algo for c in first} == {"ma-ccqr"}

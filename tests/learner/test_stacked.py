@@ -130,13 +130,47 @@ def test_a_killed_stacked_job_resumes_exactly(tmp_path: Path, tiny_dataset: Any)
     assert rows(cut[0]) == before
 
 
+def test_algorithms_that_differ_in_alpha_xi_and_measure_stack(tmp_path: Path, tiny_dataset: Any) -> None:
+    # MA-CCQR (xi = 1), MA-CCQR-CVaR (xi = 0.15, greedy on CVaR_0.15) and MA-CCQR with alpha 3:
+    # one stack, each run exactly as alone (its own alpha, fractions and measure in the loss)
+    configs = [tiny("ma-ccqr"), tiny("ma-ccqr-cvar", seed=1), tiny("ma-ccqr", seed=2, cql_alpha=3.0),
+               tiny("ma-ccqr", seed=3, risk="wang:-0.5"), tiny("ma-ccqr", seed=4, risk="cvar:0.25")]
+    assert len({stack_key(c) for c in configs[:3]}) == 1
+    assert len({stack_key(c) for c in configs[3:]}) == 1 != len({stack_key(c) for c in configs[2:4]})
+    for k, c in enumerate(configs):
+        train(c, tmp_path / f"alone{k}", dataset=tiny_dataset, progress=False)
+    for group in (configs[:3], configs[3:]):
+        first = configs.index(group[0])
+        dirs = [tmp_path / f"stack{first + k}" for k in range(len(group))]
+        train_stacked(group, dirs, dataset=tiny_dataset, progress=False)
+    for k in range(len(configs)):
+        assert_same_run(tmp_path / f"alone{k}", tmp_path / f"stack{k}")
+    # implicit heads acting on different measures stack as well (their acting fractions differ)
+    iqn = [tiny("ma-ccqr-iqn"), tiny("ma-ccqr-iqn", seed=1, risk="cvar:0.2", cql_alpha=0.5)]
+    for k, c in enumerate(iqn):
+        train(c, tmp_path / f"iqn-alone{k}", dataset=tiny_dataset, progress=False)
+    train_stacked(iqn, [tmp_path / "iqn-stack0", tmp_path / "iqn-stack1"], dataset=tiny_dataset, progress=False)
+    for k in range(2):
+        assert_same_run(tmp_path / f"iqn-alone{k}", tmp_path / f"iqn-stack{k}")
+
+
 def test_runs_that_do_not_stack_are_refused(tmp_path: Path, tiny_dataset: Any) -> None:
+    # alpha > 0 for one run and 0 for the other: the loss takes another branch
     with pytest.raises(ConfigError, match="do not stack"):
-        train_stacked([tiny(seed=0), tiny(seed=1, cql_alpha=2.0)], [tmp_path / "a", tmp_path / "b"],
+        train_stacked([tiny(seed=0), tiny(seed=1, cql_alpha=0.0)], [tmp_path / "a", tmp_path / "b"],
                       dataset=tiny_dataset, progress=False)
+    # another network shape
     with pytest.raises(ConfigError, match="do not stack"):
-        train_stacked([tiny("ma-ccqr", seed=0), tiny("ma-ccqr-cvar", seed=1)], [tmp_path / "a", tmp_path / "b"],
+        train_stacked([tiny(seed=0), tiny(seed=1, n_quantiles=4)], [tmp_path / "a", tmp_path / "b"],
                       dataset=tiny_dataset, progress=False)
+    # a fixed head greedy on the plain mean against one greedy on other weights
+    with pytest.raises(ConfigError, match="do not stack"):
+        train_stacked([tiny("ma-ccqr"), tiny("ma-ccqr", seed=1, risk="cvar:0.5")], [tmp_path / "a", tmp_path / "b"],
+                      dataset=tiny_dataset, progress=False)
+    with pytest.raises(ConfigError, match="the fields"):
+        learners = [OfflineLearner.for_env(tiny(seed=s, cql_alpha=a).learner, tiny_dataset.env_config, seed=s)
+                    for s, a in ((0, 1.0), (1, 0.0))]
+        StackedLearner(learners)
     cf = tiny("ma-cfcql")
     assert can_stack(cf) is not None and "behaviour" in str(can_stack(cf))
     with pytest.raises(ConfigError, match="behaviour estimate"):

@@ -104,9 +104,9 @@ def add_backend_arguments(p: argparse.ArgumentParser) -> None:
         "--stack",
         type=int,
         default=1,
-        help="train up to K cells that differ only in seed, lr or target_tau as one batched model (one task, "
-        "a leading run dimension; each keeps its own run folder and gives the numbers it gives alone); "
-        "1 = one cell per task (default 1)",
+        help="train up to K cells that differ only in seed, lr, target_tau, cql_alpha, risk_level or risk as "
+        "one batched model (one task, a leading run dimension; each keeps its own run folder and gives the "
+        "numbers it gives alone); 1 = one cell per task (default 1)",
     )
     p.add_argument(
         "--device",

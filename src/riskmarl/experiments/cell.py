@@ -523,7 +523,7 @@ def execute_cell(
 
 def cell_stack_key(cell: CellSpec) -> str | None:
     """What a cell must share with others to train stacked with them (:mod:`riskmarl.stacked`):
-    its dataset and its training config but for the seed, ``lr`` and ``target_tau``; None for a
+    its dataset and its training config but for the seed and :data:`riskmarl.stacked.PER_RUN_FIELDS`; None for a
     cell that does not stack (not a training cell, or CFCQL's behaviour estimate)."""
     from riskmarl.stacked import can_stack, stack_key
 

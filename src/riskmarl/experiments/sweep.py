@@ -136,8 +136,9 @@ def run_sweep(
     ``progress`` (which only shows the progress bar and a line per failure as it happens).
 
     ``stack`` > 1 (riskmarl's own learner only): training cells that share a dataset and a
-    training config but for the seed, ``lr`` and ``target_tau`` (:func:`~riskmarl.experiments.cell.cell_stack_key`)
-    run as one task of up to ``stack`` runs with a leading run dimension (:mod:`riskmarl.stacked`).
+    training config but for the seed and the fields of :data:`riskmarl.stacked.PER_RUN_FIELDS`
+    (:func:`~riskmarl.experiments.cell.cell_stack_key`) run as one task of up to ``stack`` runs
+    with a leading run dimension (:mod:`riskmarl.stacked`).
     Each keeps its own run folder; the results are those of the cells run one by one. A group is
     never larger than its share of the workers (the cells of a key, split evenly over the free
     workers), so stacking does not leave workers idle.
