@@ -140,10 +140,10 @@ class TrainConfig:
     """Also write TensorBoard events to RUN_DIR/tensorboard when tensorboard is installed."""
 
     device: str = "cpu"
-    """Where the networks train and act: ``cpu``, ``cuda`` (``cuda:N``) or ``auto`` (``cuda`` when
-    torch sees a GPU, else ``cpu``; :func:`resolve_device`). The environment and the datasets stay
-    numpy on the CPU; batches and observations move to the device, actions come back. Results
-    are reproducible per device, not across devices; a run may be resumed on another device."""
+    """Where the networks train and act: cpu, cuda (cuda:N) or auto (cuda when torch sees a GPU,
+    else cpu). The environment and the datasets stay numpy on the CPU; batches and observations
+    move to the device, actions come back. Results are reproducible per device, not across
+    devices; a run may be resumed on another device."""
 
     violation_info: str | None = None
     """PettingZoo datasets: the info key whose truth for any agent counts a step as a violation
