@@ -495,7 +495,10 @@ def execute_cell(
                 for extra in missing:  # a finished run that another experiment (or version) asked for more
                     EXTRA_FUNCTIONS[extra](cell, run_dir)
                 return _done(run_dir, cell, start)
-            _prepare_run_dir(run_dir, cell)
+            run_dir.mkdir(parents=True, exist_ok=True)
+            atomic_write_json(run_dir / CELL_FILE, cell.to_dict())
+            (run_dir / ERROR_FILE).unlink(missing_ok=True)
+            (run_dir / CELL_STATUS_FILE).unlink(missing_ok=True)
             if cell.kind == "idle":
                 evaluate_idle(cell, run_dir)
             else:
@@ -505,34 +508,17 @@ def execute_cell(
                     engine.behaviour(cell, dataset, run_dir)
                 else:
                     engine.train(cell, dataset, run_dir, resume=(run_dir / LAST_CHECKPOINT).is_file())
-            return _finish_trained(run_dir, cell, start)
+            if not is_finished(run_dir):
+                raise CheckpointError(f"{run_dir}: training returned but wrote no {SUMMARY_FILE}")
+            for extra in cell_outputs(cell, run_dir):  # all again: files of an earlier attempt are stale
+                EXTRA_FUNCTIONS[extra](cell, run_dir)
+            atomic_write_json(run_dir / CELL_FILE, cell.to_dict())  # in case the learner rewrote the folder
+            return _done(run_dir, cell, start)
         except Exception as exc:
-            return _failed(run_dir, cell, exc, time.perf_counter() - start)
-
-
-def _prepare_run_dir(run_dir: Path, cell: CellSpec) -> None:
-    """Before a cell (re)runs: its folder with ``cell.json``, and no error or status of an earlier attempt."""
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(run_dir / CELL_FILE, cell.to_dict())
-    (run_dir / ERROR_FILE).unlink(missing_ok=True)
-    (run_dir / CELL_STATUS_FILE).unlink(missing_ok=True)
-
-
-def _finish_trained(run_dir: Path, cell: CellSpec, start: float) -> dict[str, Any]:
-    """After a cell's training or evaluation: its extras, ``cell.json`` again and its status ``done``."""
-    if not is_finished(run_dir):
-        raise CheckpointError(f"{run_dir}: training returned but wrote no {SUMMARY_FILE}")
-    for extra in cell_outputs(cell, run_dir):  # all again: files of an earlier attempt are stale
-        EXTRA_FUNCTIONS[extra](cell, run_dir)
-    atomic_write_json(run_dir / CELL_FILE, cell.to_dict())  # in case the learner rewrote the folder
-    return _done(run_dir, cell, start)
-
-
-def _failed(run_dir: Path, cell: CellSpec, exc: BaseException, wall: float) -> dict[str, Any]:
-    """Record ``exc`` as the cell's failure (one line, the traceback in ``error.txt``); its result."""
-    message = f"{type(exc).__name__}: {exc}".splitlines()[0][:500]
-    record_failure(run_dir, cell, message, traceback.format_exc(), wall)
-    return {"name": cell.name, "status": "failed", "error": message, "wall_s": wall}
+            message = f"{type(exc).__name__}: {exc}".splitlines()[0][:500]
+            wall = time.perf_counter() - start
+            record_failure(run_dir, cell, message, traceback.format_exc(), wall)
+            return {"name": cell.name, "status": "failed", "error": message, "wall_s": wall}
 
 
 def cell_stack_key(cell: CellSpec) -> str | None:
@@ -595,7 +581,10 @@ def _train_group(cells: list[CellSpec], out: Path, collect: CollectFn | None) ->
     try:
         for cell, run_dir in zip(cells, dirs, strict=True):
             check_cell_file(run_dir, cell)
-            _prepare_run_dir(run_dir, cell)
+            run_dir.mkdir(parents=True, exist_ok=True)
+            atomic_write_json(run_dir / CELL_FILE, cell.to_dict())
+            (run_dir / ERROR_FILE).unlink(missing_ok=True)
+            (run_dir / CELL_STATUS_FILE).unlink(missing_ok=True)
         dataset = ensure_dataset(out / "datasets", cells[0].env_config(), cells[0].data_params(), collect=collect)
         configs = [build_train_config(c, dataset) for c in cells]
         resume = [(d / "config.json").is_file() for d in dirs]
@@ -604,8 +593,11 @@ def _train_group(cells: list[CellSpec], out: Path, collect: CollectFn | None) ->
         except StackedRunsFailed as partial:  # some runs stopped; the others finished
             stopped = partial.failures
     except Exception as exc:
+        message = f"{type(exc).__name__}: {exc}".splitlines()[0][:500]
         wall = time.perf_counter() - start
-        return {c.name: _failed(d, c, exc, wall / len(cells)) for c, d in zip(cells, dirs, strict=True)}
+        for cell, run_dir in zip(cells, dirs, strict=True):
+            record_failure(run_dir, cell, message, traceback.format_exc(), wall / len(cells))
+        return {c.name: {"name": c.name, "status": "failed", "error": message, "wall_s": wall} for c in cells}
     results = {}
     share = (time.perf_counter() - start) / len(cells)
     for k, (cell, run_dir) in enumerate(zip(cells, dirs, strict=True)):
@@ -613,9 +605,17 @@ def _train_group(cells: list[CellSpec], out: Path, collect: CollectFn | None) ->
         try:
             if k in stopped:
                 raise stopped[k]
-            results[cell.name] = _finish_trained(run_dir, cell, extra_start - share)
+            if not is_finished(run_dir):
+                raise CheckpointError(f"{run_dir}: training returned but wrote no {SUMMARY_FILE}")
+            for extra in cell_outputs(cell, run_dir):
+                EXTRA_FUNCTIONS[extra](cell, run_dir)
+            atomic_write_json(run_dir / CELL_FILE, cell.to_dict())
+            results[cell.name] = _done(run_dir, cell, extra_start - share)
         except Exception as exc:
-            results[cell.name] = _failed(run_dir, cell, exc, share + time.perf_counter() - extra_start)
+            message = f"{type(exc).__name__}: {exc}".splitlines()[0][:500]
+            wall = share + time.perf_counter() - extra_start
+            record_failure(run_dir, cell, message, traceback.format_exc(), wall)
+            results[cell.name] = {"name": cell.name, "status": "failed", "error": message, "wall_s": wall}
     return results
 
 
