@@ -31,7 +31,7 @@ from typing import Any, Literal
 from riskmarl.errors import ConfigError
 from riskmarl.nets import MIXINGS, QUANTILE_HEADS, Mixing, QuantileHead
 from riskmarl.risk import RISK_FORMS, check_measure_fits, check_risk_level, parse_risk
-from riskmarl.validation import check_int, check_number, replace_config
+from riskmarl.validation import MAX_QUANTILES, check_hidden, check_int, check_number, replace_config
 
 #: The values of the published-code ablation switches (riskmarl.losses has the same Literals; the
 #: learner passes the fields on, so mypy checks that the two agree).
@@ -176,7 +176,7 @@ class LearnerConfig:
         self._validate()
 
     def _validate(self) -> None:
-        check_int("n_quantiles", self.n_quantiles, 1)
+        check_int("n_quantiles", self.n_quantiles, 1, MAX_QUANTILES)
         check_risk_level(self.risk_level)
         if self.quantile_head not in QUANTILE_HEADS:
             raise ConfigError(
@@ -212,12 +212,7 @@ class LearnerConfig:
         check_number("target_tau", self.target_tau, 0.0, 1.0, low_open=True)
         check_number("grad_clip", self.grad_clip, 0.0)
         check_number("huber_kappa", self.huber_kappa, 0.0, low_open=True)
-        if not isinstance(self.hidden, tuple) or not self.hidden or any(
-            isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden
-        ):
-            raise ConfigError(
-                f"hidden: {self.hidden!r} is not allowed; allowed: a non-empty list of positive integers"
-            )
+        object.__setattr__(self, "hidden", check_hidden("hidden", self.hidden))
         if self.quantile_head == "fixed":
             check_measure_fits(measure, self.n_quantiles, float(self.risk_level))
         self._validate_published_switches()

@@ -22,6 +22,7 @@ import itertools
 import json
 import math
 import os
+import stat
 import textwrap
 import tomllib
 import types
@@ -83,7 +84,9 @@ def _parse_json(text: str) -> Any:
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"{text!r} is not valid JSON ({exc.msg})") from None
+        raise argparse.ArgumentTypeError(f"{text[:80]!r} is not valid JSON ({exc.msg})") from None
+    except RecursionError:
+        raise argparse.ArgumentTypeError(f"{text[:80]!r}...: JSON nested too deeply") from None
 
 
 def converter(annotation: Any) -> tuple[Any, list[Any] | None]:
@@ -192,6 +195,8 @@ def overrides_from_args(args: argparse.Namespace, cls: type, prefix: str = "") -
 # ------------------------------------------------------------------------------ config files
 #: The suffixes :func:`read_config_file` reads.
 CONFIG_SUFFIXES = (".toml", ".json")
+#: The largest config file :func:`read_config_file` reads (a file of settings is a few kB).
+MAX_CONFIG_BYTES = 1 << 20
 
 
 def read_config_file(path: str | os.PathLike[str], what: str = "config file") -> dict[str, Any]:
@@ -202,16 +207,30 @@ def read_config_file(path: str | os.PathLike[str], what: str = "config file") ->
     if p.suffix not in CONFIG_SUFFIXES:
         raise ConfigError(f"{what} {p}: unknown suffix {p.suffix or '(none)'!r}; allowed: a .toml or .json file")
     try:
+        info = p.stat()
+    except FileNotFoundError:
+        raise ConfigError(f"{what} {p}: no such file") from None
+    except OSError as exc:
+        raise ConfigError(f"{what} {p}: cannot be read ({_one_line(exc)})") from None
+    if not stat.S_ISREG(info.st_mode):  # a FIFO or a device would block or never end
+        raise ConfigError(f"{what} {p}: not a regular file; allowed: a .toml or .json file")
+    if info.st_size > MAX_CONFIG_BYTES:
+        raise ConfigError(
+            f"{what} {p}: {info.st_size:,} bytes; allowed: at most {MAX_CONFIG_BYTES:,} (a file of settings)"
+        )
+    try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{what} {p}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{what} {p}: cannot be read ({_one_line(exc)})") from None
+    kind = "JSON" if p.suffix == ".json" else "TOML"
     try:
         data = json.loads(text) if p.suffix == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        kind = "JSON" if p.suffix == ".json" else "TOML"
         raise ConfigError(f"{what} {p}: not valid {kind} ({_one_line(exc)})") from None
+    except RecursionError:
+        raise ConfigError(f"{what} {p}: {kind} nested too deeply; allowed: a table of settings") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{what} {p}: found a {type(data).__name__} at the top; allowed: a table of settings")
     return data

@@ -68,6 +68,7 @@ from riskmarl.baselines import (
 from riskmarl.envs.config import EnvConfig
 from riskmarl.errors import CheckpointError, ConfigError, DatasetError
 from riskmarl.evaluate import TEST_SEED, GreedyActor, evaluate_policy, torch_threads
+from riskmarl.locks import exclusive
 from riskmarl.losses import LossTerms, Mixer, masked_greedy_actions, mix, offline_loss
 from riskmarl.mixers import QMixer
 from riskmarl.nets import ImplicitQuantileMLP, NetSpec, make_net
@@ -789,22 +790,29 @@ def train(
     (or starts it if the folder is new); ``overwrite`` replaces riskmarl's files of the run in
     ``out_dir`` (:class:`~riskmarl.runfolder.RunFolder` says what is refused).
     """
-    run = RunState(config, out_dir, resume=resume, overwrite=overwrite, dataset=dataset)
-    with torch_threads(config.threads):
-        run.start()
-        with run.logging(), _progress_bar(config.epochs, len(run.history), config.algo, progress) as bar:
-            while not run.finished:
-                t0 = time.perf_counter()
-                losses = run.learner.train_epoch(run.data, run.shuffle)
-                t1 = time.perf_counter()
-                run.check_loss(losses)
-                metrics = run.evaluate(run.learner.actor())
-                row = run.record(losses, metrics, t1 - t0, time.perf_counter() - t1)
-                bar.update(1)
-                bar.set_postfix(
-                    loss=f"{row['loss']:.4g}", ret=f"{row['return_avg']:.4f}", viol=f"{row['violations_pct']:.1f}%"
-                )
-        return run.finish()
+    with run_folder_lock(out_dir):
+        run = RunState(config, out_dir, resume=resume, overwrite=overwrite, dataset=dataset)
+        with torch_threads(config.threads):
+            run.start()
+            with run.logging(), _progress_bar(config.epochs, len(run.history), config.algo, progress) as bar:
+                while not run.finished:
+                    t0 = time.perf_counter()
+                    losses = run.learner.train_epoch(run.data, run.shuffle)
+                    t1 = time.perf_counter()
+                    run.check_loss(losses)
+                    metrics = run.evaluate(run.learner.actor())
+                    row = run.record(losses, metrics, t1 - t0, time.perf_counter() - t1)
+                    bar.update(1)
+                    bar.set_postfix(
+                        loss=f"{row['loss']:.4g}", ret=f"{row['return_avg']:.4f}", viol=f"{row['violations_pct']:.1f}%"
+                    )
+            return run.finish()
+
+
+def run_folder_lock(out_dir: str | os.PathLike[str]) -> Any:
+    """The exclusive lock of a run folder (:mod:`riskmarl.locks`), held while a run writes it: a
+    second run started into the same folder is refused instead of mixing its files with the first's."""
+    return exclusive(out_dir, f"out: {os.fspath(out_dir)!r}", "wait for that run to end, or another folder")
 
 
 class RunState:

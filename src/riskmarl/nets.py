@@ -37,6 +37,8 @@ from typing import Any, Literal
 import torch
 from torch import nn
 
+from riskmarl.errors import ConfigError
+
 #: The two heads: a fixed set of N quantiles (the paper's), or implicit quantiles (IQN).
 QuantileHead = Literal["fixed", "implicit"]
 QUANTILE_HEADS: tuple[QuantileHead, ...] = ("fixed", "implicit")
@@ -46,6 +48,11 @@ QUANTILE_HEADS: tuple[QuantileHead, ...] = ("fixed", "implicit")
 #: ``qmix``: a monotonic mixing network of the global state (Rashid et al. 2018; :mod:`riskmarl.mixers`).
 Mixing = Literal["independent", "vdn", "qmix"]
 MIXINGS: tuple[Mixing, ...] = ("independent", "vdn", "qmix")
+
+
+#: The most parameters the networks of one model may have (2^27, 512 MiB of float32 per copy;
+#: training holds about six copies: weights, target, gradients, Adam's two moments, a best copy).
+MAX_NET_PARAMETERS = 2**27
 
 
 @dataclass(frozen=True)
@@ -84,6 +91,22 @@ class NetSpec:
     def __post_init__(self) -> None:
         if self.agent_id and not self.hidden:
             raise ValueError("agent_id: needs at least one hidden layer")
+        count = self.parameter_count()
+        if count > MAX_NET_PARAMETERS:
+            raise ConfigError(
+                f"hidden / n_quantiles: networks of {count:,} parameters ({list(self.hidden)} hidden, "
+                f"{self.n_actions} actions x {self.n_quantiles} values, {self.n_agents} agents; "
+                f"{count * 4 / 2**30:.3g} GiB per copy); allowed: at most {MAX_NET_PARAMETERS:,} parameters"
+            )
+
+    def parameter_count(self) -> int:
+        """Weights and biases of all I networks (computed before anything is allocated)."""
+        outputs = self.n_actions * (self.n_quantiles if self.head == "fixed" else 1)
+        torso = (self.in_dim + (self.n_agents if self.agent_id else 0), *self.hidden)
+        count = sum(a * b + b for a, b in itertools.pairwise((*torso, outputs)))
+        if self.head == "implicit":
+            count += self.embedding_dim * torso[-1] + torso[-1]
+        return int(self.n_agents) * count
 
     def to_dict(self) -> dict[str, object]:
         out = asdict(self)

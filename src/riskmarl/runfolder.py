@@ -86,6 +86,11 @@ CHECKPOINTS_DIR, TENSORBOARD_DIR = "checkpoints", "tensorboard"
 LAST_FILE, BEST_FILE = "last.pt", "best.pt"
 RUN_FILES = (CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_FILE)
 RUN_DIRS = (CHECKPOINTS_DIR, TENSORBOARD_DIR)
+#: Files riskmarl's sweeps keep beside a run in its folder (:mod:`riskmarl.experiments.cell`): a
+#: folder holding only these (and no run yet) is a sweep cell about to train, not the user's folder.
+COMPANION_FILES = frozenset(
+    {"cell.json", "cell_status.json", "error.txt", "trajectory.npz", "tail.json", "tail.npz", "frontier.csv"}
+)
 TENSORBOARD_EVENTS = "events.out.tfevents."
 
 #: TrainConfig fields that may differ when a run is resumed.
@@ -354,7 +359,7 @@ class RunFolder:
             raise ConfigError(
                 f"out: {out} could not be read ({exc.strerror or exc}); allowed: a readable folder"
             ) from None
-        if not names:
+        if not names - COMPANION_FILES:
             return None
         existing = self._run_config()
         if existing is None:
@@ -369,11 +374,11 @@ class RunFolder:
                     f"out: {out} is not a riskmarl run folder ({why}); riskmarl replaces only files it wrote; "
                     f"allowed: a new or empty folder, or {opt.another_out}"
                 )
-            if overwrite:  # none of the run's names: the run goes beside the other files
-                return None
+            # also with overwrite: the folder is the user's, and a run is never written among their files
             raise ConfigError(
-                f"out: {out} is not empty and holds no riskmarl run; allowed: a new or empty folder, "
-                f"or {opt.another_out}"
+                f"out: {out} is not empty and holds no riskmarl run"
+                + (" (overwrite replaces only a run)" if overwrite else "")
+                + f"; allowed: a new or empty folder, or {opt.another_out}"
             )
         old = existing["train"]
         if overwrite:

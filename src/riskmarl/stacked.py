@@ -58,7 +58,7 @@ from torch.func import functional_call, vmap
 
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import rollout_many, torch_threads
-from riskmarl.learner import OfflineLearner, RunState, TrainConfig, Transitions, _progress_bar
+from riskmarl.learner import OfflineLearner, RunState, TrainConfig, Transitions, _progress_bar, run_folder_lock
 from riskmarl.losses import LossTerms
 from riskmarl.risk import head_weights, parse_risk
 
@@ -301,6 +301,21 @@ def train_stacked(
         from riskmarl.data.dataset import load_dataset
 
         dataset = load_dataset(configs[0].dataset)
+    with contextlib.ExitStack() as locks:
+        for d in out_dirs:
+            locks.enter_context(run_folder_lock(d))
+        return _train_stacked(configs, out_dirs, resumes, overwrites, dataset, progress)
+
+
+def _train_stacked(
+    configs: list[TrainConfig],
+    out_dirs: Sequence[str | os.PathLike[str]],
+    resumes: list[bool],
+    overwrites: list[bool],
+    dataset: OfflineDataset,
+    progress: bool,
+) -> list[dict[str, Any]]:
+    """:func:`train_stacked` with its run folders locked."""
     runs = [
         RunState(c, d, resume=rs, overwrite=ow, dataset=dataset)
         for c, d, rs, ow in zip(configs, out_dirs, resumes, overwrites, strict=True)

@@ -25,6 +25,31 @@ def check_int(name: str, value: Any, minimum: int, maximum: int | None = None) -
         raise ConfigError(f"{name}: {value!r} is out of range; allowed: {allowed}")
 
 
+#: The most quantiles (``n_quantiles``) a network may have: 4096, as many as the implicit head's
+#: fraction counts (far beyond the 8 to 200 of the literature).
+MAX_QUANTILES = 4096
+#: The widest hidden layer a network may have, and the most hidden layers.
+MAX_WIDTH = 65_536
+MAX_LAYERS = 64
+
+
+def check_hidden(name: str, value: Any) -> tuple[int, ...]:
+    """``value`` must be a non-empty list of hidden layer widths, each an integer in
+    ``[1, MAX_WIDTH]``, at most :data:`MAX_LAYERS` of them; returns it as a tuple."""
+    allowed = f"a non-empty list of at most {MAX_LAYERS} integers in [1, {MAX_WIDTH}]"
+    if not isinstance(value, list | tuple) or not value or len(value) > MAX_LAYERS:
+        raise ConfigError(f"{name}: {_short(value)} is not allowed; allowed: {allowed}")
+    for h in value:
+        if isinstance(h, bool) or not isinstance(h, int) or not 1 <= h <= MAX_WIDTH:
+            raise ConfigError(f"{name}: {_short(value)} is not allowed; allowed: {allowed}")
+    return tuple(int(h) for h in value)
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    text = repr(list(value)) if isinstance(value, tuple) else repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 #: Every seed of riskmarl (environment, collection, training, evaluation) lies in [0, SEED_LIMIT).
 #: Episode ``b`` of a batch reset with seed ``s`` uses ``s + b``, so a seed that starts ``n``
 #: consecutive episodes must leave room for them: ``s + n <= SEED_LIMIT``.

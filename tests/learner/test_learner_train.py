@@ -120,8 +120,10 @@ def test_out_folder_holding_a_run_is_refused(tmp_path: Path, tiny_dataset: Any) 
     (other / "notes.txt").write_text("mine")
     with pytest.raises(ConfigError, match="holds no riskmarl run"):
         train(tiny_config(epochs=1), other, dataset=tiny_dataset, progress=False)
-    train(tiny_config(epochs=1), other, overwrite=True, dataset=tiny_dataset, progress=False)
-    assert (other / "notes.txt").read_text() == "mine"  # overwrite removes only run files
+    with pytest.raises(ConfigError, match=r"holds no riskmarl run \(overwrite replaces only a run\)"):
+        train(tiny_config(epochs=1), other, overwrite=True, dataset=tiny_dataset, progress=False)
+    assert sorted(p.name for p in other.iterdir()) == ["notes.txt"]  # nothing written among the user's files
+    assert (other / "notes.txt").read_text() == "mine"
 
 
 def test_resume_with_another_dataset_is_refused(tmp_path: Path, tiny_dataset: Any, tiny_env: Any) -> None:
