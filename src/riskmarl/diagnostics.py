@@ -39,17 +39,21 @@ with ``gamma < 1``: ``1 / (1 - gamma) = 100`` at ``gamma = 0.99``).
 
 from __future__ import annotations
 
+import json
 import math
+import os
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
-from riskmarl.errors import ConfigError
+from riskmarl.errors import CheckpointError, ConfigError
 
 if TYPE_CHECKING:
-    from riskmarl.learner import OfflineLearner, Transitions
+    from riskmarl.data.dataset import OfflineDataset
+    from riskmarl.learner import OfflineLearner, TrainConfig, Transitions
 
 #: The lower fractions at which :func:`tail_check` compares the learned and the data's spreads.
 TAIL_FRACTIONS = (0.05, 0.1, 0.25)
@@ -202,15 +206,96 @@ def bellman_iterations(updates: int, target_tau: float) -> float:
     return float(updates) * float(target_tau)
 
 
+
+
+# ------------------------------------------------------------------------------------ a run
+def learner_from_run(run_dir: str | os.PathLike[str], dataset: OfflineDataset) -> tuple[OfflineLearner, TrainConfig]:
+    """The learner of a run folder at its last checkpoint (``checkpoints/last.pt``), built for the
+    env of ``dataset``, and the run's training config; a missing or foreign file is one line."""
+    from riskmarl.learner import OfflineLearner, TrainConfig
+    from riskmarl.runfolder import CHECKPOINTS_DIR, CONFIG_FILE, LAST_FILE, RUN_FORMAT, load_checkpoint
+
+    folder = Path(run_dir)
+    try:
+        info = json.loads((folder / CONFIG_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"{folder}: not a run folder ({type(exc).__name__}: no readable config.json)") from None
+    if not isinstance(info, dict) or info.get("format") != RUN_FORMAT or not isinstance(info.get("train"), dict):
+        raise CheckpointError(f"{folder}: config.json is not a riskmarl run config")
+    config = TrainConfig.from_dict(info["train"])
+    if info.get("dataset_sha256") != dataset.metadata.get("sha256"):
+        raise ConfigError(
+            f"dataset: checksum {str(dataset.metadata.get('sha256'))[:12]}..., the run was trained on "
+            f"{str(info.get('dataset_sha256'))[:12]}...; allowed: the run's own dataset"
+        )
+    spec = dataset.env_spec
+    if spec is None:
+        learner = OfflineLearner.for_env(config.learner, dataset.env_config, seed=config.seed)
+    else:
+        learner = OfflineLearner.for_spec(config.learner, spec, seed=config.seed)
+    blob = load_checkpoint(folder / CHECKPOINTS_DIR / LAST_FILE)
+    try:
+        learner.load_state_dict(blob["learner"])
+    except (KeyError, TypeError, RuntimeError, ValueError) as exc:
+        raise CheckpointError(f"{folder}: its checkpoint does not fit its config ({type(exc).__name__})") from None
+    return learner, config
+
+
+def risk_flags(dataset: OfflineDataset) -> np.ndarray | None:
+    """``[T]`` bool: the transitions at which some agent is in the risk region after the step (the
+    UAV world's ``in_risk_region``); None for a dataset without such a flag (PettingZoo datasets
+    store no violation key)."""
+    flags = dataset.infos.get("in_risk_region")
+    if flags is None:
+        return None
+    return np.asarray(np.asarray(flags, dtype=bool).reshape(len(dataset.rewards), -1).any(axis=1))
+
+
+def diagnose(learner: OfflineLearner, dataset: OfflineDataset, gamma: float | None = None) -> dict[str, Any]:
+    """Every check of the module docstring for ``learner`` on ``dataset``, as plain values (strict
+    JSON: NaN becomes None)."""
+    from riskmarl.learner import transitions_from
+
+    cfg = learner.config
+    g_value = cfg.gamma if gamma is None else float(gamma)
+    data = transitions_from(dataset)
+    z = joint_values(learner, data)
+    ends = np.asarray(dataset.terminals, dtype=bool) | np.asarray(dataset.truncations, dtype=bool)
+    returns, complete = returns_to_go(dataset.rewards, ends, g_value)
+    out: dict[str, Any] = {
+        "gamma": g_value,
+        "value": value_check(z.mean(axis=1), returns, complete).to_dict(),
+        "updates": int(learner.updates),
+        "bellman_iterations": bellman_iterations(learner.updates, cfg.target_tau),
+    }
+    flags = risk_flags(dataset)
+    if flags is not None and z.shape[1] > 1:
+        out["tail"] = tail_check(z, _diagnostic_taus(learner).double().numpy(), dataset.rewards, flags).to_dict()
+    return _finite(out)
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
 __all__ = [
     "IMPLICIT_FRACTIONS",
     "TAIL_FRACTIONS",
     "TailCheck",
     "ValueCheck",
     "bellman_iterations",
+    "diagnose",
     "joint_values",
+    "learner_from_run",
     "quantile_at",
     "returns_to_go",
+    "risk_flags",
     "tail_check",
     "value_check",
 ]

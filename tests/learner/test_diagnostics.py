@@ -85,3 +85,29 @@ def test_joint_value_follows_the_mixing(algo: str, tiny_dataset: Any) -> None:
         per_agent = action_values(learner.net(data.observations), data.actions).double().numpy()  # [T, I, N]
     by_hand = per_agent.sum(axis=1) if config.mixing == "vdn" else per_agent.mean(axis=1)
     np.testing.assert_allclose(z, np.sort(by_hand, axis=1), rtol=1e-6, atol=1e-6)
+
+
+def test_diagnose_command(tiny_dataset_file: Any, tmp_path: Any, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from tests.cli_helpers import error_line
+
+    from riskmarl.cli import main
+
+    out = tmp_path / "run"
+    flags = ["--algo", "ma-ccqr", "--dataset", str(tiny_dataset_file), "--out", str(out), "--epochs", "2",
+             "--eval-episodes", "2", "--hidden", "[16]", "--no-progress", "--no-tensorboard"]
+    assert main(["train", *flags]) == 0
+    capsys.readouterr()
+    assert main(["diagnose", str(out), "--dataset", str(tiny_dataset_file), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(f"not strict JSON: {c}"))
+    rows = 300
+    assert result["value"]["transitions"] == rows
+    assert result["updates"] == 2 * math.ceil(rows / 128)  # 2 epochs of ceil(300 / 128) mini-batches
+    tau = json.loads((out / "config.json").read_text())["train"]["learner"]["target_tau"]
+    assert result["bellman_iterations"] == pytest.approx(result["updates"] * tau)
+    assert set(result["tail"]) >= {"learned_spread", "reward_spread", "held", "transitions"}
+    assert main(["diagnose", str(out), "--dataset", str(tiny_dataset_file)]) == 0
+    assert "ratio" in capsys.readouterr().out
+    assert main(["diagnose", str(tmp_path), "--dataset", str(tiny_dataset_file)]) == 2
+    assert "not a run folder" in error_line(capsys)

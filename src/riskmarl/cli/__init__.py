@@ -30,6 +30,7 @@ COMMAND_MODULES = (
     "dataset",
     "train",
     "evaluate",
+    "diagnose",
     "frontier",
     "algos",
     "sweep",

@@ -1,0 +1,75 @@
+"""``riskmarl diagnose``: are a run's learned values on its data's scale, and does their tail hold the data's?"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from riskmarl.diagnostics import TAIL_FRACTIONS, diagnose, learner_from_run
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "diagnose",
+        help="check a run's learned values against its dataset: scale, correlation, tail, Bellman iterations",
+        description=(
+            "Read a run folder's last checkpoint and its dataset, and print: the learned value of the data's "
+            "actions (the joint value: the agents' mean for independent learners, their sum for VDN, the mixer "
+            "for QMIX) against the data's discounted return-to-go (their ratio, 1 = on the data's scale, and "
+            "their correlation); at the transitions that enter the risk region, how far the learned distribution "
+            "spreads below its median against how far the one-step reward does (held = their ratio: 1 = the "
+            "learned tail holds the step's own penalty, near 0 = none of it); and the effective Bellman "
+            "iterations (gradient steps x target_tau). docs/diagnostics.md has the equations. Nothing is written."
+        ),
+    )
+    p.add_argument("run", metavar="RUN", help="run folder (from `riskmarl train` or a sweep cell)")
+    p.add_argument(
+        "--dataset",
+        metavar="FILE",
+        required=True,
+        help="the dataset the run was trained on (a file or a registered name; its checksum must match the run's)",
+    )
+    p.add_argument("--gamma", type=float, default=None, help="discount of the return-to-go (default: the run's)")
+    p.add_argument("--json", action="store_true", help="print the checks as one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from riskmarl.data.dataset import load_dataset
+
+    dataset = load_dataset(args.dataset)
+    learner, _ = learner_from_run(args.run, dataset)
+    result = diagnose(learner, dataset, args.gamma)
+    if args.json:
+        print(json.dumps(result, allow_nan=False))
+        return 0
+    print(_text(result))
+    return 0
+
+
+def _num(value: Any, fmt: str = ".4g") -> str:
+    return "n/a" if value is None else format(value, fmt)
+
+
+def _text(result: dict[str, Any]) -> str:
+    v = result["value"]
+    lines = [
+        f"value of the data's actions  {_num(v['value_mean'])} (mean over {v['transitions']:,} transitions)",
+        f"data's return-to-go          {_num(v['return_mean'])} (gamma {result['gamma']:g})",
+        f"ratio                        {_num(v['ratio'], '.3f')} (1 = on the data's scale)",
+        f"correlation                  {_num(v['correlation'], '.3f')}",
+        f"Bellman iterations           {_num(result['bellman_iterations'], '.1f')} "
+        f"({result['updates']:,} gradient steps x target_tau)",
+    ]
+    tail = result.get("tail")
+    if tail is None:
+        lines.append("tail                         n/a (a fixed-head N = 1 learner, or no risk flag in the dataset)")
+    else:
+        lines.append(f"tail at {tail['transitions']:,} risk-region transitions (spread below the median):")
+        for k, level in enumerate(TAIL_FRACTIONS):
+            lines.append(
+                f"  tau {level:<5g} learned {_num(tail['learned_spread'][k], '9.3f')}  "
+                f"reward {_num(tail['reward_spread'][k], '9.3f')}  held {_num(tail['held'][k], '.2f')}"
+            )
+    return "\n".join(lines)
