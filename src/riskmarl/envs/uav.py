@@ -1,17 +1,12 @@
 """The UAV / IoT grid world as a batched core: B independent episodes stepped at once in numpy.
 
-Dynamics of one step (Sec. VI-A of the paper, in the order of the published experiments):
-
-1. every device's age of information grows, ``A^m <- min(A^m + 1, A_max)`` (eq. (27));
-2. every UAV moves ``move_cells`` cells in its direction, clipped to the grid;
-3. a UAV whose new cell is in the risk region draws the penalty ``P_risk`` with probability
-   ``p_risk``, each UAV on its own;
-4. the device a UAV serves transmits with power
-   ``P = (2^(E/B) - 1) sigma^2 (h^2 + (L_c d)^2) / g_0`` (eqs. (28)-(29)), ``d`` the Euclidean
-   distance in cells between the UAV's new cell and the device, and its AoI is set to 1
-   (eq. (27)); several UAVs may serve the same device;
-5. the team reward is ``r = -mean_m A^m - (lambda sum P + penalties)`` (eq. (30) plus the risk
-   penalty), and the paper's test-return term is ``-mean_m A^m - (lambda sum P + penalties) / I``.
+One step (Sec. VI-A of the paper, eqs. (27)-(30), in the order of the published experiments) is
+the pure function :func:`riskmarl.envs.dynamics.transition`: every AoI grows, every UAV moves
+``move_cells`` cells (clipped to the grid), a UAV in the risk region draws the penalty ``P_risk``
+with probability ``p_risk``, each served device's power (eq. (29)) is paid and its AoI reset to 1;
+the team reward is ``r = -mean_m A^m - (lambda sum P + penalties)``, the paper's test-return term
+``-mean_m A^m - (lambda sum P + penalties) / I``. This class keeps the state of B episodes, draws
+the risk numbers and resets finished episodes.
 
 Auto-reset (Gymnasium's "same-step" mode): when an episode ends, the observation returned by
 :meth:`VectorUAVEnv.step` for it is already the first observation of its next episode, and the
@@ -35,23 +30,11 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from riskmarl.envs import rng
-from riskmarl.envs.config import DIRECTIONS, N_DIRECTIONS, EnvConfig
+from riskmarl.envs.config import EnvConfig
+from riskmarl.envs.dynamics import UAVTables, transition
+from riskmarl.envs.dynamics import power_table as power_table
 from riskmarl.errors import ActionError, RiskmarlError
 from riskmarl.validation import check_int, check_seed
-
-
-def power_table(config: EnvConfig) -> np.ndarray:
-    """Transmit power in watts of device m served from cell (x, y): array ``[G, G, M + 1]``.
-
-    Eq. (29) with the LoS gain of eq. (28): ``P = (2^(E/B) - 1) sigma^2 (h^2 + (L_c d)^2) / g_0``.
-    The last column (the "no device" action) is 0.
-    """
-    g = config.grid_size
-    xs, ys = np.meshgrid(np.arange(g), np.arange(g), indexing="ij")  # [G, G]
-    dev = np.asarray(config.devices, dtype=np.float64)  # [M, 2]
-    d2 = (xs[..., None] - dev[:, 0]) ** 2 + (ys[..., None] - dev[:, 1]) ** 2  # [G, G, M] cells^2
-    power = config.power_factor * (config.uav_height_m**2 + config.cell_size_m**2 * d2)
-    return np.concatenate([power, np.zeros((g, g, 1))], axis=-1)
 
 
 class VectorUAVEnv(gym.vector.VectorEnv):  # type: ignore[misc]
@@ -90,13 +73,8 @@ class VectorUAVEnv(gym.vector.VectorEnv):  # type: ignore[misc]
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
 
         # Precomputed tables: power per (cell, device), risk mask per cell, moves.
-        self._power = power_table(config)  # [G, G, M + 1] watts
-        self._risk_mask = np.zeros((config.grid_size, config.grid_size), dtype=bool)
-        for x, y in config.risk_cells:
-            self._risk_mask[x, y] = True
-        self._start_cells = np.argwhere(~self._risk_mask).astype(np.int64)  # [S, 2] cells outside
-        self._moves = np.asarray(DIRECTIONS, dtype=np.int64) * config.move_cells  # [5, 2]
-        self._rows = np.arange(self.num_envs)[:, None]  # [B, 1]
+        self._tables = UAVTables.from_config(config)
+        self._start_cells = np.argwhere(~self._tables.risk_mask).astype(np.int64)  # [S, 2] cells outside
 
         b, i, m = self.num_envs, config.n_uavs, config.n_devices
         self._pos = np.zeros((b, i, 2), dtype=np.int64)  # [B, I, (x, y)]
@@ -142,26 +120,9 @@ class VectorUAVEnv(gym.vector.VectorEnv):  # type: ignore[misc]
             raise RiskmarlError("step() called before reset() or after the episode ended; call reset() first")
         acts = self._check_actions(actions)  # [B, I]
         cfg = self.config
-        device = acts // N_DIRECTIONS  # [B, I]; value M = no device
-        direction = acts % N_DIRECTIONS  # [B, I]
-
-        np.minimum(self._aoi + 1, cfg.aoi_max, out=self._aoi)
-        pos = self._pos + self._moves[direction]  # [B, I, 2]
-        np.clip(pos, 0, cfg.grid_size - 1, out=pos)
-        self._pos = pos
-        x, y = pos[..., 0], pos[..., 1]
-
-        in_risk = self._risk_mask[x, y]  # [B, I]
         draws = rng.uniform(self._seeds, self._episodes, self._t, self.n_uavs, rng.PURPOSE_RISK)
-        risk_event = in_risk & (draws < cfg.p_risk)  # [B, I]
-        sum_power_w = self._power[x, y, device].sum(axis=1)  # [B] watts
-        sum_power = cfg.power_weight * sum_power_w  # [B]
-        penalty = cfg.risk_penalty * risk_event.sum(axis=1)  # [B]
-        self._aoi[self._rows, device] = 1
-        mean_aoi = self._aoi[:, : self.n_devices].mean(axis=1)  # [B]
-        cost = sum_power + penalty
-        rewards = -mean_aoi - cost
-        test_reward = -mean_aoi - cost / self.n_uavs
+        step = transition(self._tables, self._pos, self._aoi, acts, risk_draws=draws)
+        self._pos, self._aoi = step.pos, step.aoi
 
         self._t += 1
         done = self._t >= cfg.episode_length  # [B]
@@ -171,13 +132,13 @@ class VectorUAVEnv(gym.vector.VectorEnv):  # type: ignore[misc]
             terminations, truncations = np.zeros_like(done), done
         obs = self._observe()
         info: dict[str, Any] = {
-            "test_reward": test_reward,
-            "mean_aoi": mean_aoi,
-            "sum_power": sum_power,
-            "sum_power_w": sum_power_w,
-            "penalty": penalty,
-            "in_risk_region": in_risk,
-            "risk_event": risk_event,
+            "test_reward": step.test_reward,
+            "mean_aoi": step.mean_aoi,
+            "sum_power": step.sum_power,
+            "sum_power_w": step.sum_power_w,
+            "penalty": step.penalty,
+            "in_risk_region": step.in_risk,
+            "risk_event": step.risk_event,
             "final_obs": obs,
             "_final_obs": done,
         }
@@ -189,7 +150,7 @@ class VectorUAVEnv(gym.vector.VectorEnv):  # type: ignore[misc]
                 obs[done] = self._observe()[done]
             else:
                 self._needs_reset = True
-        return obs, rewards, terminations, truncations, info
+        return obs, step.reward, terminations, truncations, info
 
     def state(self) -> np.ndarray:
         """The current states, ``[B, state_dim]`` float32 (the same as the observations)."""
