@@ -24,6 +24,7 @@ from riskmarl.cli import main
 from riskmarl.data import import_published_csv, load_dataset, save_dataset
 from riskmarl.data.published import PUBLISHED_CODE, REWARD_RTOL, published_columns
 from riskmarl.envs import EnvConfig, VectorUAVEnv, resolve
+from riskmarl.envs.dynamics import UAVTables, transition
 from riskmarl.errors import DatasetError
 
 REAL_FILE = Path(__file__).resolve().parents[3] / "shared" / "data" / "published-code-2uav-16pct-p300.csv"
@@ -143,6 +144,24 @@ def test_imported_arrays_and_infos_match_the_environment(pub: Published, tmp_pat
     # only the count is known: the flags go to the first UAVs (in UAV order) in the region
     in_risk, count = ds.infos["in_risk_region"], ds.infos["risk_event"].sum(axis=1)
     np.testing.assert_array_equal(ds.infos["risk_event"], in_risk & (np.cumsum(in_risk, axis=1) <= count[:, None]))
+
+
+def test_the_importer_and_the_environment_give_the_same_rewards(pub: Published, tmp_path: Path) -> None:
+    """Both step with riskmarl.envs.dynamics.transition: on rows the environment wrote, the importer's
+    model reward (with the inferred risk events) is the logged reward bit for bit, and so are the infos
+    that depend only on the number of events; the function on the rows, with the environment's own
+    events, gives the environment's rewards."""
+    ds = import_published_csv(pub.write(tmp_path / "pub.csv"), "paper-2uav", **OVERRIDES)
+    assert ds.metadata["source"]["max_reward_residual"] == 0.0
+    for name in ("mean_aoi", "sum_power", "sum_power_w", "penalty", "test_reward"):
+        np.testing.assert_array_equal(ds.infos[name], pub.info[name].astype(np.float32), err_msg=name)
+    i, t = pub.env.n_uavs, len(pub.rewards)
+    pos = pub.obs[:, : 2 * i].astype(np.int64).reshape(t, i, 2)
+    aoi = np.concatenate([pub.obs[:, 2 * i :].astype(np.int64), np.ones((t, 1), np.int64)], axis=1)
+    step = transition(UAVTables.from_config(pub.env), pos, aoi, pub.actions, risk_event=pub.info["risk_event"])
+    np.testing.assert_array_equal(step.reward, pub.rewards)
+    np.testing.assert_array_equal(step.test_reward, pub.info["test_reward"])
+    np.testing.assert_array_equal(step.pos.reshape(t, -1), pub.next_obs[:, : 2 * i])
 
 
 def test_hand_computed_rows_of_the_published_file(tmp_path: Path) -> None:

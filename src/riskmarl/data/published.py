@@ -6,8 +6,9 @@ run's experience and ``K = 2 S + I + 2`` numbers (``S = 2 I + M``)::
 
     index, x_1, y_1, ..., x_I, y_I, A_1 .. A_M,  a_1 .. a_I,  r,  x'_1 .. A'_M,  done
 
-:func:`import_published_csv` reads such a file and checks **every row** against the model of
-:mod:`riskmarl.envs.uav` for the given scenario (``docs/datasets.md``, "Importing the published
+:func:`import_published_csv` reads such a file and checks **every row** against the model of the
+environment, :func:`riskmarl.envs.dynamics.transition` (the function the environment steps with), for
+the given scenario (``docs/datasets.md``, "Importing the published
 code's datasets"):
 
 - the cells are numbers (``[+-]digits[.digits][e[+-]digits]``: no ``nan``, ``inf`` or ``1_0``),
@@ -27,8 +28,8 @@ The first failure raises :class:`~riskmarl.errors.DatasetError` with one line
 ``FILE: row INDEX (line L): FIELD: expected ..., found ...`` (``INDEX`` is the CSV's row index);
 with several failing rows, the earliest row is named.
 
-The infos are computed from the model (as :class:`~riskmarl.envs.VectorUAVEnv` reports them),
-``penalty = k P_risk`` and ``test_reward = -mean AoI' - (lambda sum P + penalty) / I``. The CSV
+The infos are the model's (as :class:`~riskmarl.envs.VectorUAVEnv` reports them), with the inferred
+risk events: ``penalty = k P_risk`` and ``test_reward = -mean AoI' - (lambda sum P + penalty) / I``. The CSV
 knows only the *number* ``k`` of risk events of a row, not which UAV drew them: ``risk_event``
 flags the first ``k`` UAVs (in UAV order) whose new cell is in the risk region, so that its row sums
 are the counts. The provenance (source file and its SHA-256, format, rows, scenario and overrides,
@@ -45,7 +46,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Any, Literal, NamedTuple, get_args
 
 import numpy as np
 
@@ -58,8 +59,9 @@ from riskmarl.data.dataset import (
     printable,
     validate_dataset,
 )
-from riskmarl.envs import EnvConfig, power_table, resolve
-from riskmarl.envs.config import DIRECTIONS, N_DIRECTIONS
+from riskmarl.envs import EnvConfig, resolve
+from riskmarl.envs.config import N_DIRECTIONS
+from riskmarl.envs.dynamics import Transition, UAVTables, transition, with_risk_events
 from riskmarl.errors import ConfigError, DatasetError
 from riskmarl.io import file_sha256
 
@@ -90,13 +92,7 @@ RISK_EVENT_FLAGS = (
 )
 
 #: What each direction does, as the next-state errors say it.
-_MOVES = (
-    "hovers",
-    "moves +x by {n} cells, clipped to the grid",
-    "moves -x by {n} cells, clipped to the grid",
-    "moves +y by {n} cells, clipped to the grid",
-    "moves -y by {n} cells, clipped to the grid",
-)
+_MOVES = ("hovers", *(f"moves {d} by {{n}} cells, clipped to the grid" for d in ("+x", "-x", "+y", "-y")))
 
 _NUMBER = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?")
 
@@ -115,37 +111,23 @@ def published_columns(env: EnvConfig) -> list[str]:
     ]
 
 
-@dataclass(frozen=True)
-class _Layout:
-    """Column positions in the parsed array (column 0 is the index)."""
+class _Layout(NamedTuple):
+    """Column positions in the parsed array (column 0 is the index): :func:`_layout`."""
 
     s: int  # state_dim
     i: int  # n_uavs
+    state: slice
+    actions: slice
+    reward: int
+    next_state: slice
+    done: int
+    n_columns: int  # cells per line, the index included
 
-    @property
-    def state(self) -> slice:
-        return slice(1, 1 + self.s)
 
-    @property
-    def actions(self) -> slice:
-        return slice(1 + self.s, 1 + self.s + self.i)
-
-    @property
-    def reward(self) -> int:
-        return 1 + self.s + self.i
-
-    @property
-    def next_state(self) -> slice:
-        return slice(2 + self.s + self.i, 2 + 2 * self.s + self.i)
-
-    @property
-    def done(self) -> int:
-        return 2 + 2 * self.s + self.i
-
-    @property
-    def n_columns(self) -> int:
-        """Cells per line, the index included."""
-        return 3 + 2 * self.s + self.i
+def _layout(s: int, i: int) -> _Layout:
+    """The columns of a scenario with state_dim ``s`` and ``i`` UAVs."""
+    a = 1 + s + i  # the reward's column
+    return _Layout(s, i, slice(1, 1 + s), slice(1 + s, a), a, slice(a + 1, a + 1 + s), a + 1 + s, a + 2 + s)
 
 
 # ---------------------------------------------------------------------------------------- reading
@@ -237,72 +219,45 @@ def _fmt(v: float) -> str:
     return f"{v:g}" if float(v).is_integer() and abs(v) < 1e15 else repr(float(v))
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Model:
-    """What the environment's model says about every row (float64 / int64, sanitised inputs)."""
+    """What the environment's model says about every row (float64 / int64, from sanitised inputs)."""
 
-    next_state: np.ndarray  # [T, S]
-    in_risk: np.ndarray  # [T, I] bool
-    mean_aoi: np.ndarray  # [T]
-    sum_power_w: np.ndarray  # [T]
-    deterministic: np.ndarray  # [T]  -mean AoI' - lambda sum P
-    served: np.ndarray  # [T, M + 1] bool
+    step: Transition  # the step with the inferred risk events
+    next_state: np.ndarray  # [T, S] float64
+    deterministic: np.ndarray  # [T]: the reward without risk events, -mean AoI' - lambda sum P
+    k: np.ndarray  # [T] int64: the inferred number of risk events
+    k_low: np.ndarray  # [T]: the fewest risk events the model allows
+    k_high: np.ndarray  # [T]: the most
+    residual: np.ndarray  # [T]: |model reward - reward|
 
 
-def _model(env: EnvConfig, state: np.ndarray, actions: np.ndarray) -> _Model:
+def _model(env: EnvConfig, tables: UAVTables, state: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> _Model:
     """The environment's step for every row, from clipped / rounded inputs (bad rows are reported by
-    the range checks, which come first)."""
+    the range checks, which come first): first without risk events, then with the ``k`` events
+    inferred from the reward, flagged on the first ``k`` UAVs in the risk region."""
     t, i, m, g = state.shape[0], env.n_uavs, env.n_devices, env.grid_size
     pos = np.clip(np.round(state[:, : 2 * i]), 0, g - 1).astype(np.int64).reshape(t, i, 2)  # [T, I, 2]
-    aoi = np.clip(np.round(state[:, 2 * i :]), 1, env.aoi_max)  # [T, M]
+    aoi = np.ones((t, m + 1), dtype=np.int64)  # [T, M + 1]; column M is the "no device" action's
+    aoi[:, :m] = np.clip(np.round(state[:, 2 * i :]), 1, env.aoi_max)
     acts = np.clip(np.round(actions), 0, env.n_actions - 1).astype(np.int64)  # [T, I]
-    device, direction = acts // N_DIRECTIONS, acts % N_DIRECTIONS  # [T, I]
-    moves = np.asarray(DIRECTIONS, dtype=np.int64) * env.move_cells  # [5, 2]
-    new_pos = np.clip(pos + moves[direction], 0, g - 1)  # [T, I, 2]
-    new_aoi = np.concatenate([np.minimum(aoi + 1, env.aoi_max), np.ones((t, 1))], axis=1)  # [T, M + 1]
-    served = np.zeros((t, m + 1), dtype=bool)
-    served[np.arange(t)[:, None], device] = True
-    new_aoi[served] = 1
-    new_aoi = new_aoi[:, :m]
-    risk_mask = _risk_mask(env)
-    x, y = new_pos[..., 0], new_pos[..., 1]
-    sum_power_w = power_table(env)[x, y, device].sum(axis=1)  # [T] watts
-    mean_aoi = new_aoi.mean(axis=1)
-    return _Model(
-        next_state=np.concatenate([new_pos.reshape(t, 2 * i), new_aoi], axis=1).astype(np.float64),
-        in_risk=risk_mask[x, y],
-        mean_aoi=mean_aoi,
-        sum_power_w=sum_power_w,
-        deterministic=-mean_aoi - env.power_weight * sum_power_w,
-        served=served,
-    )
-
-
-def _risk_counts(env: EnvConfig, model: _Model, rewards: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(k [T] int64, k_low [T], k_high [T])``: the inferred number of risk events of each row,
-    nearest to ``(deterministic - r) / P_risk`` within the range the model allows."""
-    n_in = model.in_risk.sum(axis=1)
+    base = transition(tables, pos, aoi, acts, risk_event=np.zeros((t, i), dtype=bool))
+    n_in = base.in_risk.sum(axis=1)
     k_low = n_in if env.p_risk == 1.0 else np.zeros_like(n_in)
     k_high = np.zeros_like(n_in) if env.p_risk == 0.0 else n_in
     if env.risk_penalty == 0.0:  # no penalty: the count cannot be seen in the reward
-        return k_low.copy(), k_low, k_high
-    k = np.rint((model.deterministic - rewards) / env.risk_penalty)
-    return np.clip(k, k_low, k_high).astype(np.int64), k_low, k_high
+        k = k_low.copy()
+    else:  # the count nearest to (deterministic - r) / P_risk within the range the model allows
+        k = np.clip(np.rint((base.reward - rewards) / env.risk_penalty), k_low, k_high).astype(np.int64)
+    step = with_risk_events(tables, base, base.in_risk & (np.cumsum(base.in_risk, axis=1) <= k[:, None]))
+    next_state = np.concatenate([step.pos.reshape(t, 2 * i), step.aoi[:, :m]], axis=1).astype(np.float64)
+    return _Model(step, next_state, base.reward, k, k_low, k_high, np.abs(step.reward - rewards))
 
 
-def _risk_mask(env: EnvConfig) -> np.ndarray:
-    """[G, G] bool: the cells of the risk region."""
-    mask = np.zeros((env.grid_size, env.grid_size), dtype=bool)
-    for x, y in env.risk_cells:
-        mask[x, y] = True
-    return mask
-
-
-def _start_state(env: EnvConfig, states: np.ndarray) -> np.ndarray:
-    """[n] bool: every AoI is 1 and no UAV is in the risk region (a state ``reset`` can give)."""
+def _start_state(env: EnvConfig, risk: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """[n] bool: every AoI is 1 and no UAV is in the risk region ``risk`` [G, G] (a state ``reset`` can give)."""
     i, g = env.n_uavs, env.grid_size
     pos = np.clip(np.round(states[:, : 2 * i]), 0, g - 1).astype(np.int64).reshape(-1, i, 2)
-    risk = _risk_mask(env)
     return np.asarray((states[:, 2 * i :] == 1).all(axis=1) & ~risk[pos[..., 0], pos[..., 1]].any(axis=1))
 
 
@@ -344,7 +299,7 @@ def _state_text(v: np.ndarray) -> str:
 
 
 def _checks(
-    env: EnvConfig, data: np.ndarray, layout: _Layout, model: _Model, k: np.ndarray, k_range: tuple[np.ndarray, ...]
+    env: EnvConfig, tables: UAVTables, data: np.ndarray, layout: _Layout, model: _Model
 ) -> tuple[list[list[_Check]], bool]:
     """Every check, in two groups: those of one row (ranges, the model, the reward), then those of
     episodes (continuity, start states, lengths); within a group, in the order in which one row's
@@ -414,7 +369,7 @@ def _checks(
             why = f"{axis} of UAV {uav + 1}: from {cell} it {move} (action {a})"
         else:
             d = c - 2 * i
-            if model.served[r, d]:
+            if d in np.round(actions[r]).astype(np.int64) // N_DIRECTIONS:
                 why = f"device {d + 1} is served"
             else:
                 why = f"min(A + 1, A_max) = min({_fmt(state[r, c])} + 1, {env.aoi_max}); device {d + 1} is not served"
@@ -422,18 +377,16 @@ def _checks(
 
     checks.append(_Check(bad_next.any(axis=1), describe_next))
 
-    # -- the reward: deterministic part minus k P_risk -----------------------------------------------
-    penalty = env.risk_penalty * k
-    residual = np.abs(model.deterministic - penalty - rewards)
+    # -- the reward: the model's with the k risk events inferred -------------------------------------
     tolerance = REWARD_RTOL * np.maximum(1.0, np.abs(rewards))
-    k_low, k_high = k_range
+    k_low, k_high = model.k_low, model.k_high
 
     def describe_reward(r: int) -> tuple[str, str, str]:
-        det, n_in = model.deterministic[r], int(model.in_risk[r].sum())
+        det, n_in = model.deterministic[r], int(model.step.in_risk[r].sum())
         ks = f"k in [{k_low[r]}, {k_high[r]}]" if k_high[r] > k_low[r] else f"k = {k_low[r]}"
         want = (
             f"{det:.10g} - {env.risk_penalty:g} k for an integer {ks} ({n_in} of the {i} UAVs in the risk region; "
-            f"-mean AoI' = {-model.mean_aoi[r]:.10g}, -lambda sum P = {-env.power_weight * model.sum_power_w[r]:.10g}, "
+            f"-mean AoI' = {-model.step.mean_aoi[r]:.10g}, -lambda sum P = {-model.step.sum_power[r]:.10g}, "
             f"P_risk = {env.risk_penalty:g}), within {tolerance[r]:.2g}"
         )
         gap = det - rewards[r]
@@ -448,7 +401,7 @@ def _checks(
         found = f"{float(rewards[r])!r} (deterministic part - reward = {gap:.6g}{per})"
         return f"{names[col]} (column {col})", want, found
 
-    checks.append(_Check(~(residual <= tolerance), describe_reward))
+    checks.append(_Check(~(model.residual <= tolerance), describe_reward))
 
     # -- episodes: continuity, start states, lengths (checked after every row passed the above) ----
     row_checks, checks = checks, []
@@ -470,7 +423,7 @@ def _checks(
     starts = np.zeros(t, dtype=bool)
     starts[1:] = flags[:-1]
     starts[0] = first_starts
-    not_start = starts & ~_start_state(env, state)
+    not_start = starts & ~_start_state(env, tables.risk_mask, state)
 
     def describe_start(r: int) -> tuple[str, str, str]:
         after = f"after done at row {_fmt(index[r - 1])}" if r > 0 else f"(its episode has {env.episode_length} rows)"
@@ -529,13 +482,13 @@ def import_published_csv(
         raise _fail(
             text, "file", "size", f"at most {MAX_IMPORT_BYTES} bytes (1 GiB; the rows are kept in memory)", size
         )
-    layout = _Layout(env.state_dim, env.n_uavs)
+    layout = _layout(env.state_dim, env.n_uavs)
     data, lines = _read_csv(text, path, env, layout)
     state, actions = data[:, layout.state], data[:, layout.actions]
     rewards = data[:, layout.reward]
-    model = _model(env, state, actions)
-    k, k_low, k_high = _risk_counts(env, model, rewards)
-    groups, first_starts = _checks(env, data, layout, model, k, (k_low, k_high))
+    tables = UAVTables.from_config(env)
+    model = _model(env, tables, state, actions, rewards)
+    groups, first_starts = _checks(env, tables, data, layout, model)
     for checks in groups:
         failure = _first_failure(checks)
         if failure is None:
@@ -543,7 +496,7 @@ def import_published_csv(
         row, check = failure
         field, expected, found = check.describe(row)
         raise _fail(text, _where(data[row, 0], lines[row]), field, expected, found)
-    return _dataset(env, path, data, layout, model, k, first_starts, scenario, overrides, fmt)
+    return _dataset(env, path, data, layout, model, first_starts, scenario, overrides, fmt)
 
 
 def _dataset(
@@ -552,21 +505,14 @@ def _dataset(
     data: np.ndarray,
     layout: _Layout,
     model: _Model,
-    k: np.ndarray,
     first_starts: bool,
     scenario: str | EnvConfig,
     overrides: dict[str, Any],
     fmt: str,
 ) -> OfflineDataset:
-    t, i = data.shape[0], env.n_uavs
+    t, step, k = data.shape[0], model.step, model.k
     done = data[:, layout.done] == 1
     rewards = data[:, layout.reward]
-    in_risk = model.in_risk
-    risk_event = in_risk & (np.cumsum(in_risk, axis=1) <= k[:, None])  # [T, I]: the first k UAVs in the region
-    sum_power = env.power_weight * model.sum_power_w
-    penalty = env.risk_penalty * k
-    test_reward = -model.mean_aoi - (sum_power + penalty) / i
-    residual = np.abs(model.deterministic - penalty - rewards)
     index = data[:, 0].astype(np.int64)
     env_dict = env.to_dict()
     metadata: dict[str, Any] = {
@@ -605,7 +551,7 @@ def _dataset(
                 "episodes consistent with done"
             ),
             "reward_tolerance": f"{REWARD_RTOL:g} * max(1, |reward|)",
-            "max_reward_residual": float(residual.max()),
+            "max_reward_residual": float(model.residual.max()),
             "inferred": {
                 "risk_events": int(k.sum()),
                 "rows_with_risk_events": int((k > 0).sum()),
@@ -624,13 +570,12 @@ def _dataset(
         terminals=done & env.time_limit_is_terminal,
         truncations=done & (not env.time_limit_is_terminal),
         infos={
-            "in_risk_region": in_risk.copy(),
-            "risk_event": risk_event,
-            "mean_aoi": model.mean_aoi.astype(np.float32),
-            "sum_power": sum_power.astype(np.float32),
-            "sum_power_w": model.sum_power_w.astype(np.float32),
-            "penalty": penalty.astype(np.float32),
-            "test_reward": test_reward.astype(np.float32),
+            "in_risk_region": step.in_risk.copy(),
+            "risk_event": step.risk_event,
+            **{
+                name: getattr(step, name).astype(np.float32)
+                for name in ("mean_aoi", "sum_power", "sum_power_w", "penalty", "test_reward")
+            },
         },
         metadata=metadata,
     )
