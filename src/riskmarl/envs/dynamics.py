@@ -25,8 +25,9 @@ UAVs and ``M`` devices:
 
 from __future__ import annotations
 
-import dataclasses
+import functools
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -103,9 +104,9 @@ class UAVTables:
         )
 
 
-@dataclass(frozen=True, eq=False)
-class Transition:
-    """The outcome of one step of ``B`` transitions (:func:`transition`)."""
+class Transition(NamedTuple):
+    """The outcome of one step of ``B`` transitions (:func:`transition`), immutable (a named tuple:
+    it is built at every step of the environment, and a tuple is the cheapest record to build)."""
 
     pos: np.ndarray
     """``[B, I, 2]`` int64: the UAVs' new cells (x, y)."""
@@ -171,7 +172,7 @@ def transition(
     elif risk_event is None:
         raise TypeError("transition(): give one of risk_draws and risk_event")
     sum_power_w = tables.power[x, y, device].sum(axis=1)  # [B] watts
-    new_aoi[np.arange(len(new_aoi))[:, None], device] = 1
+    new_aoi[_rows(len(new_aoi)), device] = 1
     mean_aoi = new_aoi[:, : tables.n_devices].mean(axis=1)  # [B]
     sum_power, penalty, reward, test_reward = _rewards(tables, mean_aoi, sum_power_w, risk_event)
     return Transition(
@@ -184,9 +185,18 @@ def with_risk_events(tables: UAVTables, step: Transition, risk_event: np.ndarray
     (eq. (30) with the penalty), the rest unchanged. The importer uses it for the events it infers
     from the rewards of a step first computed without events."""
     sum_power, penalty, reward, test_reward = _rewards(tables, step.mean_aoi, step.sum_power_w, risk_event)
-    return dataclasses.replace(
-        step, risk_event=risk_event, sum_power=sum_power, penalty=penalty, reward=reward, test_reward=test_reward
+    return step._replace(
+        risk_event=risk_event, sum_power=sum_power, penalty=penalty, reward=reward, test_reward=test_reward
     )
+
+
+@functools.lru_cache(maxsize=16)
+def _rows(b: int) -> np.ndarray:
+    """``[b, 1]`` int64 ``0 .. b - 1`` (read-only), the row index of a batch's fancy indexing; built once
+    per batch size, since the environment steps the same batch size every time."""
+    rows = np.arange(b)[:, None]
+    rows.setflags(write=False)
+    return rows
 
 
 def _rewards(
