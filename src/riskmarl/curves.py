@@ -22,8 +22,11 @@ metric with one line per *group* of runs:
   sweep's behaviour or idle cells, evaluated once at epoch 0) are drawn as a dotted horizontal
   line across the panel.
 - **Labels.** A group is named by its algorithm, plus the fewest parameters that tell the groups
-  apart (``ma-ccqr, risk_penalty=300``), and the number of runs. The returns are in the paper's
-  units, the episode sum of the test reward divided by 1000, and their axes say ``/ 1000``.
+  apart (``ma-ccqr, risk_penalty=300``), and the number of runs. The returns are in each env's
+  units (:class:`riskmarl.envs.meta.EnvMeta`, read from the runs' ``config.json``): the UAV
+  world's are the paper's, the episode sum of the test reward divided by 1000, and their axes say
+  ``/ 1000``; a PettingZoo env's are its own (the episode sum of the agents' rewards), and their
+  axes say no more than that (:func:`return_unit`).
 
 Without ``out`` the figure goes to ``learning-curves-<metric>[-<metric>...].png`` in the current
 directory (never into the run or sweep folders, which hold only what riskmarl's runs wrote); the
@@ -58,7 +61,8 @@ BAND_TEXT = {
     "ci": "band: 95 % bootstrap CI of the mean over runs",
     "range": "band: min-max over runs",
 }
-#: Axis labels of the test metrics (the returns in the paper's units).
+#: Axis labels of the test metrics (the returns in the paper's units; :func:`axis_label` puts in
+#: the unit of the runs' env).
 AXIS_LABELS = {
     "return_avg": "mean test return / 1000",
     "return_cvar": "CVaR_0.15 of the test return / 1000",
@@ -367,11 +371,49 @@ def learning_curves(
 
 
 # ------------------------------------------------------------------------------------ the figure
-def axis_label(metric: str) -> str:
-    """The y-axis label of a metric; the returns say ``/ 1000`` (the paper's units)."""
+#: The unit of the UAV world's returns (the paper's, :data:`riskmarl.envs.meta.UAV_RETURN_SCALE`).
+PAPER_UNIT = "/ 1000"
+
+
+def axis_label(metric: str, unit: str = PAPER_UNIT) -> str:
+    """The y-axis label of a metric; the returns say their env's ``unit`` (the UAV world's
+    ``/ 1000``, the paper's units; a PettingZoo env's ``""``, its own units)."""
     if metric in AXIS_LABELS:
-        return AXIS_LABELS[metric]
-    return f"{metric} / 1000" if metric.startswith("return") else metric
+        label = AXIS_LABELS[metric]
+    else:
+        label = f"{metric} {PAPER_UNIT}" if metric.startswith("return") else metric
+    if metric.startswith("return") and label.endswith(PAPER_UNIT) and unit != PAPER_UNIT:
+        label = label[: -len(PAPER_UNIT)].rstrip()
+        label = f"{label} {unit}" if unit else label
+    return label
+
+
+def run_env_meta(run_dir: Path) -> Any:
+    """The :class:`riskmarl.envs.meta.EnvMeta` of a run folder's env, from its ``config.json``
+    (``env_config``: a UAV scenario; ``env``: a PettingZoo spec); None if it names neither."""
+    from riskmarl.envs import EnvConfig
+    from riskmarl.envs.meta import env_meta
+    from riskmarl.envs.pz import PZEnvSpec
+
+    try:
+        record = json.loads((run_dir / CONFIG_FILE).read_text())
+        if "env_config" in record:
+            return env_meta(EnvConfig.from_dict(record["env_config"]))
+        if "env" in record:
+            return env_meta(PZEnvSpec.from_dict(record["env"]))
+    except (OSError, ValueError, TypeError, KeyError, ConfigError):
+        return None
+    return None
+
+
+def return_unit(runs: Iterable[Path]) -> str:
+    """The unit of the returns of ``runs`` (:attr:`riskmarl.envs.meta.EnvMeta.return_unit`): their
+    env's when they share one, ``(units of each env)`` for runs of envs with different units, and
+    the paper's ``/ 1000`` for runs whose env is not recorded (older run folders of the UAV world)."""
+    units = {meta.return_unit if (meta := run_env_meta(Path(r))) is not None else PAPER_UNIT for r in runs}
+    if len(units) > 1:
+        return "(units of each env)"
+    return units.pop() if units else PAPER_UNIT
 
 
 def curves_figure(curves: dict[str, list[GroupCurve]], band: str = "ci") -> Any:
@@ -410,7 +452,7 @@ def curves_figure(curves: dict[str, list[GroupCurve]], band: str = "ci") -> Any:
         ax.set_title(metric, fontsize=10)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("training epoch")
-        ax.set_ylabel(axis_label(metric))
+        ax.set_ylabel(axis_label(metric, return_unit(r for c in curves[metric] for r in c.runs)))
         ax.grid(True, alpha=0.3)
     for ax in axes[len(metrics) :]:
         ax.set_visible(False)
@@ -493,5 +535,7 @@ __all__ = [
     "load_runs",
     "numeric_columns",
     "plot_learning_curves",
+    "return_unit",
+    "run_env_meta",
     "save_figure",
 ]

@@ -18,7 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "Runs that differ only in their training seed (a sweep's cells of one group; other runs with the "
             "same config.json but the seed, on the same dataset) are one line: the mean over the runs, up to "
             "the last epoch they all have, with a band: the 95 % bootstrap interval of the mean (--band ci) or "
-            "the min-max over the runs (--band range). Returns are in the paper's units (test return / 1000). "
+            "the min-max over the runs (--band range). Returns are in the env's units: the UAV world's in the "
+            "paper's (test return / 1000), a PettingZoo env's as the env gives them. "
             "Without --out the figure goes to learning-curves-METRIC.png in the current directory."
         ),
     )

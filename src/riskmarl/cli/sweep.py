@@ -6,7 +6,7 @@ import argparse
 import os
 from typing import Any
 
-from riskmarl.cli.common import SCENARIO_HELP, add_config_file, add_scenario_arguments
+from riskmarl.cli.common import DEFAULT_SCENARIO, SCENARIO_HELP, add_config_file, add_scenario_arguments
 from riskmarl.configs import overrides_from_args
 from riskmarl.envs import EnvConfig
 from riskmarl.errors import ConfigError
@@ -26,6 +26,13 @@ eval_episodes, lr, cql_alpha, n_quantiles). The training seed varies per cell (-
 seed data_seed (default 0) is separate, so several seeds train on one dataset, as in the paper.
 The environment flags (e.g. --risk-penalty 300) fix a field for every cell instead; --scenario
 takes a preset or a scenario file FILE.toml (whose fields are fixed for every cell too).
+
+--env MODULE:CALLABLE (with --env-kwargs JSON) runs every cell in a PettingZoo ParallelEnv instead of
+a UAV scenario (e.g. mpe2.simple_spread_v4:parallel_env): its datasets are collected by the PettingZoo
+collector (`riskmarl collect --env`), and --set takes dataset and learner keys. --dataset FILE|NAME
+trains every cell on a given dataset (a file or a registered name) instead of collecting one; the
+dataset's env (UAV scenario or PettingZoo env) is the cells' env, and --set takes learner keys only.
+Returns are reported in the env's own units (the UAV world's divided by 1000, as in the paper).
 
 --config FILE.toml reads these settings from a file (tables [sweep], [scenario], [train]; flags
 override it; docs/config-files.md); --config DIR/sweep.json repeats the sweep recorded in DIR.
@@ -60,6 +67,26 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="a swept parameter and its values (repeatable; JSON values separated by ';')",
     )
     p.add_argument("--out", required=True, help="sweep folder (created; reused to resume)")
+    p.add_argument(
+        "--env",
+        default=None,
+        metavar="MODULE:CALLABLE",
+        help="a PettingZoo ParallelEnv with discrete actions instead of the UAV scenario, e.g. "
+        "mpe2.simple_spread_v4:parallel_env (docs/environments.md)",
+    )
+    p.add_argument(
+        "--env-kwargs",
+        default=None,
+        metavar="JSON",
+        help="keyword arguments of --env as a JSON object, e.g. '{\"N\": 2, \"continuous_actions\": false}'",
+    )
+    p.add_argument(
+        "--dataset",
+        default=None,
+        metavar="FILE|NAME",
+        help="train every cell on this dataset (a file or a registered name) instead of collecting one; "
+        "its env is the cells' env",
+    )
     p.add_argument("--epochs", type=int, default=None, help="epochs per cell (default: the learner's, 150)")
     p.add_argument(
         "--eval-episodes", type=int, default=None, help="test episodes after every epoch (default: the learner's, 100)"
@@ -126,12 +153,14 @@ def build_cells(args: argparse.Namespace) -> list[Any]:
     if not algos:
         raise ConfigError(f"--algos: {args.algos!r} names no algorithm; allowed: comma-separated presets")
     algos = [a if a == BEHAVIOUR_ALGO else get_algorithm(a).name for a in algos]
-    scenario, fixed_env = sweep_scenario(args)
+    where = sweep_env(args)
+    scenario, fixed_env = sweep_scenario(args) if not where else (DEFAULT_SCENARIO, {})
     classes = learner_classes()
     grid = []
     for text in args.sets:
         key, values = split_set(text)
         grid.append(parse_set_values(key, values, classes))
+    _refuse_sets(args, grid)
     fixed: dict[str, Any] = {}
     for flag, name in (("epochs", "epochs"), ("eval_episodes", "eval_episodes"), ("device", "device")):
         value = getattr(args, flag)
@@ -142,8 +171,75 @@ def build_cells(args: argparse.Namespace) -> list[Any]:
                 raise ConfigError(f"--{flag.replace('_', '-')}: also given with --set {name}; allowed: one of them")
             fixed[name] = value
     return expand_grid(
-        algos, parse_seeds(args.seeds), grid, scenario=scenario, fixed_env=fixed_env, fixed_learner=fixed
+        algos, parse_seeds(args.seeds), grid, scenario=scenario, fixed_env=fixed_env, fixed_learner=fixed, **where
     )
+
+
+def sweep_env(args: argparse.Namespace) -> dict[str, Any]:
+    """The cells' env when it is not a UAV scenario: ``{"pz_env": EnvRef.to_dict()}`` of ``--env``
+    (probed, so a bad env is refused before any work), ``{"dataset": path}`` of ``--dataset``, or
+    ``{}``. Refuses, in one line, the flags that contradict it: --env with --dataset, and a
+    --scenario or environment override that is not the dataset's env (or, with --env, any)."""
+    from riskmarl.envs import resolve
+    from riskmarl.envs.pz import EnvRef
+
+    env_text, kwargs, dataset = getattr(args, "env", None), getattr(args, "env_kwargs", None), args_dataset(args)
+    if kwargs is not None and env_text is None:
+        raise ConfigError("--env-kwargs: only with --env MODULE:CALLABLE (a PettingZoo env)")
+    if env_text is not None and dataset is not None:
+        raise ConfigError("--env: the cells' env is the --dataset's own; allowed: --env or --dataset, not both")
+    if env_text is None and dataset is None:
+        return {}
+    overrides = overrides_from_args(args, EnvConfig)
+    scenario_given = args.scenario != DEFAULT_SCENARIO
+    if env_text is not None:
+        if scenario_given or overrides:
+            found = ", ".join(["--scenario"] * scenario_given + ["--" + k.replace("_", "-") for k in overrides])
+            raise ConfigError(f"{found}: flags of the UAV scenario; found them with --env (a PettingZoo env)")
+        ref = EnvRef.parse(env_text, kwargs)
+        from riskmarl.envs.pz import probe_env
+
+        probe_env(ref)
+        return {"pz_env": ref.to_dict()}
+    from riskmarl.data.registry import resolve_dataset
+    from riskmarl.envs.meta import env_meta
+    from riskmarl.experiments.spec import dataset_env
+
+    assert dataset is not None
+
+    path = str(resolve_dataset(dataset).absolute())
+    env = dataset_env(path)
+    if scenario_given or overrides:
+        given = resolve(args.scenario, **overrides)
+        if not isinstance(env, EnvConfig) or given.to_dict() != env.to_dict():
+            flags = ", ".join(["--scenario"] * scenario_given + ["--" + k.replace("_", "-") for k in overrides])
+            raise ConfigError(
+                f"{flags}: not the env of --dataset {dataset} ({env_meta(env).name}); the dataset fixes the cells' "
+                "env: leave them out"
+            )
+    return {"dataset": path}
+
+
+def args_dataset(args: argparse.Namespace) -> str | None:
+    value = getattr(args, "dataset", None)
+    return None if value is None else str(value)
+
+
+def _refuse_sets(args: argparse.Namespace, grid: list[tuple[str, str, list[Any]]]) -> None:
+    """--set keys that contradict --env / --dataset: scenario fields (the env is not a UAV scenario
+    of its own) and, with --dataset, dataset parameters (the dataset is given as it is)."""
+    env_text, dataset = getattr(args, "env", None), args_dataset(args)
+    if env_text is None and dataset is None:
+        return
+    for group, name, _ in grid:
+        if group == "env":
+            whose = "--env (a PettingZoo env)" if env_text is not None else f"--dataset {dataset} (its env is fixed)"
+            raise ConfigError(f"--set {name}: a field of the UAV scenario; found it with {whose}")
+        if group == "data" and dataset is not None:
+            raise ConfigError(
+                f"--set {name}: a dataset parameter; --dataset {dataset} trains on the given dataset as it is "
+                "(no dataset-size or collection sweep); allowed: learner keys"
+            )
 
 
 def sweep_scenario(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
@@ -173,8 +269,15 @@ def command_line(args: argparse.Namespace) -> str:
     parts = ["riskmarl", "sweep", "--algos", args.algos, "--seeds", args.seeds]
     for text in args.sets:
         parts += ["--set", text]
-    scenario, fixed_env = sweep_scenario(args)
-    parts += ["--out", args.out, "--scenario", scenario]
+    parts += ["--out", args.out]
+    env_text, dataset = getattr(args, "env", None), args_dataset(args)
+    if env_text is not None:
+        parts += ["--env", env_text] + (["--env-kwargs", args.env_kwargs] if args.env_kwargs is not None else [])
+    if dataset is not None:
+        parts += ["--dataset", dataset]
+    scenario, fixed_env = sweep_scenario(args) if env_text is None and dataset is None else ("", {})
+    if scenario:
+        parts += ["--scenario", scenario]
     for key, value in fixed_env.items():
         flag = "--" + key.replace("_", "-")
         if isinstance(value, bool):

@@ -43,7 +43,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from riskmarl.envs import EnvConfig
 from riskmarl.errors import DatasetError
@@ -51,10 +51,16 @@ from riskmarl.experiments.spec import (
     ONLINE_BEHAVIOURS,
     DataParams,
     dataset_key,
+    env_record,
     experience_key,
     experience_params,
 )
 from riskmarl.io import atomic_write_json, publish_dir, remove_stale_temporaries, temporary_dir
+
+if TYPE_CHECKING:
+    from riskmarl.envs.pz import PZEnvSpec
+
+#: What a dataset is collected in: a UAV scenario's config or a PettingZoo env's spec.
 
 #: ``collect(env_config, out, behaviour=..., fraction=..., start=..., episodes=..., seed=...,
 #: progress=...) -> Path`` (the signature of ``riskmarl.data.collect_dataset``).
@@ -72,17 +78,22 @@ PROGRESS_SUFFIX = ".progress.json"
 PROGRESS_INTERVAL_S = 0.5
 
 
-def default_collect(env_config: EnvConfig, out: Path, **kwargs: Any) -> Path:
-    """``riskmarl.data.collect_dataset`` (imported here so that the cache itself needs no torch);
+def default_collect(env_config: EnvConfig | PZEnvSpec, out: Path, **kwargs: Any) -> Path:
+    """``riskmarl.data.collect_dataset`` for a UAV scenario, ``riskmarl.data.pz_collect.collect_pz_dataset``
+    for a PettingZoo env (imported here so that the cache itself needs no torch);
     ``epsilon_decay_steps`` becomes the online DQN's ``OnlineDQNConfig``."""
-    from riskmarl.data import collect_dataset
-
     decay = kwargs.pop("epsilon_decay_steps", None)
     if decay is not None:
         from riskmarl.data.online_dqn import OnlineDQNConfig
 
         kwargs["config"] = OnlineDQNConfig(epsilon_decay_steps=int(decay))
-    return Path(collect_dataset(env_config, out, **kwargs))
+    if isinstance(env_config, EnvConfig):
+        from riskmarl.data import collect_dataset
+
+        return Path(collect_dataset(env_config, out, **kwargs))
+    from riskmarl.data.pz_collect import collect_pz_dataset
+
+    return Path(collect_pz_dataset(env_config, out, **kwargs))
 
 
 @contextlib.contextmanager
@@ -121,10 +132,15 @@ def cached_dataset_path(root: Path, key: str) -> Path | None:
     return path
 
 
-def shares_experience(data: DataParams, collect: CollectFn | None = None) -> bool:
+def shares_experience(
+    data: DataParams, collect: CollectFn | None = None, env: EnvConfig | PZEnvSpec | None = None
+) -> bool:
     """Whether the dataset of ``data`` is cut from a cached experience: an online behaviour
-    (``online-dqn``, ``replay``) collected by riskmarl's own collector."""
-    return (collect is None or collect is default_collect) and data.behaviour in ONLINE_BEHAVIOURS
+    (``online-dqn``, ``replay``) collected by riskmarl's own collector in a UAV scenario (a
+    PettingZoo env's datasets are collected one by one: their runs' lengths are known only after
+    the run). ``env`` None: a UAV scenario."""
+    own = collect is None or collect is default_collect
+    return own and data.behaviour in ONLINE_BEHAVIOURS and (env is None or isinstance(env, EnvConfig))
 
 
 class Collection(NamedTuple):
@@ -139,12 +155,15 @@ class Collection(NamedTuple):
 
 
 def collection_of(
-    root: str | os.PathLike[str], env_config: EnvConfig, data: DataParams, collect: CollectFn | None = None
+    root: str | os.PathLike[str],
+    env_config: EnvConfig | PZEnvSpec,
+    data: DataParams,
+    collect: CollectFn | None = None,
 ) -> Collection:
     """The collection that makes the dataset of ``data``: its experience when it is cut from one
     (:func:`shares_experience`), else its own."""
     root = Path(root)
-    if shares_experience(data, collect):
+    if shares_experience(data, collect, env_config):
         key = experience_key(env_config, data)
         base = root / EXPERIENCE_DIR
         return Collection(key, base / f"{key}{PROGRESS_SUFFIX}", cached_dataset_path(base, key) is not None)
@@ -222,7 +241,7 @@ def _build(root: Path, key: str, record: dict[str, Any], make: Callable[[Path], 
 
 def _collect(
     collect: CollectFn | None,
-    env_config: EnvConfig,
+    env_config: EnvConfig | PZEnvSpec,
     out: Path,
     data: DataParams,
     progress: bool,
@@ -315,7 +334,7 @@ def cut_from_experience(run_path: Path, out: Path, env_config: EnvConfig, data: 
 
 def ensure_dataset(
     root: str | os.PathLike[str],
-    env_config: EnvConfig,
+    env_config: EnvConfig | PZEnvSpec,
     data: DataParams,
     collect: CollectFn | None = None,
     progress: bool = False,
@@ -328,8 +347,8 @@ def ensure_dataset(
     key = dataset_key(env_config, data)
 
     def build() -> None:
-        record: dict[str, Any] = {"env_config": env_config.to_dict(), "data": data.to_dict()}
-        if shares_experience(data, collect):
+        record: dict[str, Any] = {**env_record(env_config), "data": data.to_dict()}
+        if isinstance(env_config, EnvConfig) and shares_experience(data, collect, env_config):
             from riskmarl.data.collect import resolve_slice, slice_rows
 
             # Refuse a slice that does not fit before the run is collected for it.

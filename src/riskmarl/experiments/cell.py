@@ -6,26 +6,14 @@ A cell's run folder is ``DIR/runs/<cell name>/``: the learner's run folder (``co
 - ``cell.json``: the cell's parameters; a folder made with other parameters is refused;
 - ``cell_status.json``: ``status`` (``done`` or ``failed``), ``error`` (one line), ``wall_s``;
 - ``error.txt``: the traceback of the last failure (removed when the cell is run again);
-- ``trajectory.npz``: for a cell with the extra ``trajectory``, the first test episode (seed
-  :data:`riskmarl.evaluate.TEST_SEED`) of its final policy: ``positions [T + 1, I, 2]``,
-  ``in_risk_region [T, I]`` and ``actions [T, I]`` (what Fig. 6 and its filmstrips draw);
-- ``frontier.csv``: for a cell with the extra ``frontier``, its final policy acting on each risk
-  measure of the frontier experiment (:func:`record_frontier`), one row per measure;
-- ``tail.npz`` / ``tail.json``: for a train or behaviour cell, the *tail evaluation* of its final
-  policy (a train cell's ``policy.pt``, a behaviour cell's behaviour policy beside its dataset) on
-  the cell's test episodes (:func:`evaluation_settings`: the episodes and seed of the per-epoch
-  evaluation), one rollout with the UAVs' cells recorded. ``tail.npz``: ``episode_returns [E]``
-  (raw units, not divided by 1000), ``visit_counts [grid, grid]`` (indexed ``[x, y]``,
-  :func:`riskmarl.evaluate.visit_counts`), the tail metrics as scalars and ``dataset_worst``;
-  ``tail.json``: the tail metrics (:func:`riskmarl.evaluate.tail_metrics`: CVaR at 5, 15 and 25 %
-  divided by 1000, and ``worse_than_data``, the test episodes that returned less than the worst
-  complete episode of the cell's dataset), ``dataset_worst`` (that episode's return / 1000, null
-  for a dataset without a complete episode), ``episodes``, ``eval_seed``. ``tail.json`` is written
-  last: it marks the evaluation as complete. A cell whose trainer saved no policy has none.
+- ``trajectory.npz``, ``frontier.csv``, ``tail.npz`` / ``tail.json``, ``test.json``: what the
+  cell computes from its finished run (:mod:`riskmarl.experiments.outputs`).
 
 A behaviour cell evaluates the dataset's behaviour policy, an idle cell the idle policy (every UAV
 hovers and serves no device; no dataset): each writes a one-row ``metrics.csv`` (epoch 0) and
-``summary.json`` like a trained run, so reports read every kind the same way.
+``summary.json`` like a trained run, so reports read every kind the same way. A cell's dataset is
+the given one (:attr:`~riskmarl.experiments.spec.CellSpec.dataset`) or the sweep's cached
+collection of its data parameters (:func:`cell_dataset`).
 
 ``summary.json`` present (and every extra and the tail evaluation computed) means finished: the
 cell is skipped; a finished cell that lacks an extra or the tail files (one from an older
@@ -41,45 +29,53 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import math
 import os
 import time
 import traceback
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
-import numpy as np
-
+from riskmarl.envs import EnvConfig
 from riskmarl.errors import CheckpointError, ConfigError
-from riskmarl.experiments.cache import CollectFn, cached_dataset_path, ensure_dataset
-from riskmarl.experiments.spec import LEARNER_KEYS_SET_BY_SWEEP, CellSpec, dataset_key
-from riskmarl.io import (
-    atomic_path,
-    atomic_write_json,
-    atomic_write_text,
-    file_sha256,
-    read_metrics_csv,
-    write_metrics_csv,
+from riskmarl.experiments.cache import CollectFn, ensure_dataset
+from riskmarl.experiments.outputs import (  # noqa: F401 (re-exported: the files and outputs of a cell)
+    EXTRA_FILES,
+    EXTRA_FUNCTIONS,
+    FRONTIER_FILE,
+    METRICS_FILE,
+    POLICY_FILE,
+    SUMMARY_FILE,
+    TAIL,
+    TAIL_ARRAYS_FILE,
+    TAIL_FILE,
+    TEST,
+    TEST_FILE,
+    TRAJECTORY_FILE,
+    behaviour_actor,
+    cached_cell_dataset,
+    cell_outputs,
+    dataset_worst_return,
+    evaluate_idle,
+    evaluation_settings,
+    idle_actions,
+    missing_extras,
+    out_of,
+    record_frontier,
+    record_tail,
+    record_test,
+    record_trajectory,
+    tail_policy_path,
+    write_evaluation,
+    write_tail,
 )
+from riskmarl.experiments.spec import LEARNER_KEYS_SET_BY_SWEEP, CellSpec, dataset_key
+from riskmarl.io import atomic_write_json, atomic_write_text, read_metrics_csv
 
 CELL_FILE = "cell.json"
 CELL_STATUS_FILE = "cell_status.json"
 ERROR_FILE = "error.txt"
-SUMMARY_FILE = "summary.json"
-METRICS_FILE = "metrics.csv"
-POLICY_FILE = "policy.pt"
-TRAJECTORY_FILE = "trajectory.npz"
-TAIL_FILE = "tail.json"
-TAIL_ARRAYS_FILE = "tail.npz"
-FRONTIER_FILE = "frontier.csv"
 LAST_CHECKPOINT = Path("checkpoints") / "last.pt"
-#: The output name of the tail evaluation: computed for every train and behaviour cell that has a
-#: policy, like an extra that no experiment needs to ask for (:func:`cell_outputs`).
-TAIL = "tail"
-#: The file each extra (:data:`riskmarl.experiments.spec.EXTRAS`) and the tail evaluation write
-#: into the run folder (the one whose presence marks the output as computed).
-EXTRA_FILES: dict[str, str] = {"trajectory": TRAJECTORY_FILE, "frontier": FRONTIER_FILE, TAIL: TAIL_FILE}
 
 
 class Trainer(Protocol):
@@ -153,7 +149,7 @@ def validate_for_collector(cells: Sequence[CellSpec]) -> None:
     from riskmarl.data.collect import resolve_slice
 
     for cell in cells:
-        if not cell.needs_dataset():
+        if not cell.needs_dataset() or cell.dataset is not None:
             continue
         data = cell.data_params()
         if data.behaviour not in BEHAVIOURS:
@@ -161,7 +157,9 @@ def validate_for_collector(cells: Sequence[CellSpec]) -> None:
                 f"behaviour: {data.behaviour!r} is not a behaviour policy; allowed: {', '.join(BEHAVIOURS)}"
             )
         resolve_slice(data.behaviour, data.fraction, data.start)
-        slice_rows(data.episodes * cell.env_config().episode_length, data.fraction, data.start)
+        env = cell.env_spec()
+        if isinstance(env, EnvConfig):  # a PettingZoo run's length is known only after it (its collector checks)
+            slice_rows(data.episodes * env.episode_length, data.fraction, data.start)
 
 
 class LearnerTrainer:
@@ -177,236 +175,21 @@ class LearnerTrainer:
         train(config, run_dir, resume=resume, overwrite=not resume, progress=False)
 
     def behaviour(self, cell: CellSpec, dataset: Path, run_dir: Path) -> None:
-        """Evaluate the behaviour policy saved beside ``dataset`` (Table III's online MA-DQN row)
-        on the learner's test episodes; write ``config.json``, a one-row ``metrics.csv`` (epoch 0)
-        and ``summary.json``."""
-        from riskmarl.data import behaviour_policy_path
-        from riskmarl.policy import load_policy
-
-        policy_path = Path(behaviour_policy_path(dataset))
-        record = {"policy": str(policy_path), "dataset": str(dataset)}
-        write_evaluation(cell, run_dir, "behaviour", load_policy(policy_path), record)
+        """Evaluate the behaviour that collected ``dataset`` (Table III's online MA-DQN row:
+        :func:`~riskmarl.experiments.outputs.behaviour_actor`) on the learner's test episodes;
+        write ``config.json``, a one-row ``metrics.csv`` (epoch 0) and ``summary.json``."""
+        act, record = behaviour_actor(cell, dataset)
+        write_evaluation(cell, run_dir, "behaviour", act, record)
 
 
-def evaluation_settings(cell: CellSpec) -> tuple[int, int]:
-    """(test episodes, seed of test episode 0) of an evaluation cell: its learner keys
-    ``eval_episodes`` / ``eval_seed``, else the learner's defaults."""
-    from riskmarl.learner import TrainConfig
+def cell_dataset(cell: CellSpec, out: Path, collect: CollectFn | None = None) -> Path:
+    """The dataset ``cell`` trains on (or evaluates the behaviour of): its given dataset, else the
+    sweep's cached collection of its env and data parameters under ``out/datasets`` (collected
+    first if needed)."""
+    if cell.dataset is not None:
+        return Path(cell.dataset)
+    return ensure_dataset(out / "datasets", cell.env_spec(), cell.data_params(), collect=collect)
 
-    defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
-    episodes = int(cell.learner.get("eval_episodes", defaults["eval_episodes"]))
-    eval_seed = int(cell.learner.get("eval_seed", defaults["eval_seed"]))
-    return episodes, eval_seed
-
-
-def write_evaluation(cell: CellSpec, run_dir: Path, kind: str, act: Any, record: Mapping[str, Any]) -> None:
-    """Evaluate ``act`` (a policy or an action function) on the cell's test episodes and write
-    ``config.json``, a one-row ``metrics.csv`` (epoch 0) and ``summary.json``."""
-    from riskmarl.evaluate import METRIC_KEYS, evaluate_policy
-
-    episodes, eval_seed = evaluation_settings(cell)
-    t0 = time.perf_counter()
-    metrics = evaluate_policy(act, cell.env_config(), episodes, eval_seed)
-    row = {"epoch": 0, **{k: metrics[k] for k in METRIC_KEYS}, "train_s": 0.0, "eval_s": time.perf_counter() - t0}
-    atomic_write_json(
-        run_dir / "config.json",
-        {
-            "kind": kind,
-            **record,
-            "eval_episodes": episodes,
-            "eval_seed": eval_seed,
-            "env_config": cell.env_config().to_dict(),
-        },
-    )
-    write_metrics_csv(run_dir / METRICS_FILE, list(row), [row])
-    atomic_write_json(run_dir / SUMMARY_FILE, {"kind": kind, "final": row, **record})
-
-
-def idle_actions(n_uavs: int, n_devices: int) -> Callable[[np.ndarray], np.ndarray]:
-    """The idle policy: every UAV hovers (direction 0) and serves no device (device index M)."""
-    idle_action = 5 * n_devices  # device M = "serve no device", direction 0 = hover
-
-    def act(obs: np.ndarray) -> np.ndarray:
-        return np.full((obs.shape[0], n_uavs), idle_action, dtype=np.int64)
-
-    return act
-
-
-def evaluate_idle(cell: CellSpec, run_dir: Path) -> None:
-    """An idle cell: the idle policy on the cell's test episodes (the idle point of Figs. 5 and 8,
-    measured with exactly the figures' metrics)."""
-    env = cell.env_config()
-    write_evaluation(cell, run_dir, "idle", idle_actions(env.n_uavs, env.n_devices), {"policy": "idle"})
-
-
-def record_trajectory(cell: CellSpec, run_dir: Path) -> None:
-    """The extra ``trajectory``: the first test episode of the run's final policy, with the UAVs'
-    cells, as ``trajectory.npz`` (``positions [T + 1, I, 2]``, ``in_risk_region [T, I]``,
-    ``actions [T, I]``)."""
-    from riskmarl.evaluate import TEST_SEED, rollout
-    from riskmarl.policy import load_policy
-
-    policy = load_policy(run_dir / POLICY_FILE)
-    traj = rollout(policy, cell.env_config(), episodes=1, seed=TEST_SEED, record_positions=True)
-    assert traj.positions is not None
-    with atomic_path(run_dir / TRAJECTORY_FILE) as tmp, open(tmp, "wb") as handle:
-        np.savez(
-            handle,
-            positions=traj.positions[:, 0],
-            in_risk_region=traj.in_risk_region[:, 0],
-            actions=traj.actions[:, 0],
-            seed=np.int64(TEST_SEED),
-        )
-
-
-def out_of(run_dir: Path) -> Path:
-    """The sweep folder ``DIR`` of a run folder ``DIR/runs/<cell name>`` (:func:`run_dir_of`)."""
-    return run_dir.parent.parent
-
-
-def cached_cell_dataset(cell: CellSpec, run_dir: Path) -> Path | None:
-    """The cell's dataset if it is in the sweep's cache (collects nothing); None if it is not, or
-    if the cell needs no dataset."""
-    if not cell.needs_dataset():
-        return None
-    key = dataset_key(cell.env_config(), cell.data_params())
-    return cached_dataset_path(out_of(run_dir) / "datasets", key)
-
-
-def tail_policy_path(cell: CellSpec, run_dir: Path) -> Path | None:
-    """The policy file the tail evaluation of ``cell`` rolls out: a train cell's ``policy.pt``, a
-    behaviour cell's behaviour policy beside its (cached) dataset. None for an idle cell, and when
-    the file does not exist (a trainer that saves no policy): such a cell has no tail evaluation."""
-    if cell.kind == "train":
-        path = run_dir / POLICY_FILE
-    elif cell.kind == "behaviour":
-        from riskmarl.data import behaviour_policy_path
-
-        dataset = cached_cell_dataset(cell, run_dir)
-        if dataset is None:
-            return None
-        path = Path(behaviour_policy_path(dataset))
-    else:
-        return None
-    return path if path.is_file() else None
-
-
-def dataset_worst_return(dataset: Path) -> float | None:
-    """The return / 1000 of the worst complete episode of ``dataset``
-    (:func:`riskmarl.data.card.worst_episode_return`); None for a dataset without a complete episode."""
-    from riskmarl.data import load_dataset
-    from riskmarl.data.card import worst_episode_return
-
-    return worst_episode_return(load_dataset(dataset))
-
-
-def record_tail(cell: CellSpec, run_dir: Path) -> None:
-    """The tail evaluation: one rollout of the cell's final policy (:func:`tail_policy_path`) on
-    its test episodes with the UAVs' cells recorded, written as ``tail.npz`` and then
-    ``tail.json`` (see the module docstring). The dataset must be in the sweep's cache."""
-    from riskmarl.evaluate import rollout, visit_counts
-    from riskmarl.policy import load_policy
-
-    policy_path = tail_policy_path(cell, run_dir)
-    if policy_path is None:
-        raise CheckpointError(f"{run_dir}: tail evaluation: expected a policy file of the {cell.kind} cell, found none")
-    dataset = cached_cell_dataset(cell, run_dir)
-    if dataset is None:
-        raise CheckpointError(f"{run_dir}: tail evaluation: expected the cell's dataset in the cache, found none")
-    worst = dataset_worst_return(dataset)
-    episodes, eval_seed = evaluation_settings(cell)
-    env = cell.env_config()
-    result = rollout(load_policy(policy_path), env, episodes=episodes, seed=eval_seed, record_positions=True)
-    assert result.positions is not None
-    write_tail(
-        run_dir,
-        result.episode_returns(),
-        visit_counts(result.positions, env.grid_size),
-        result.tail_metrics(dataset_worst=worst),
-        worst,
-        eval_seed,
-        policy_path.name,
-    )
-
-
-def write_tail(
-    run_dir: Path,
-    episode_returns: np.ndarray,
-    counts: np.ndarray,
-    metrics: Mapping[str, float],
-    dataset_worst: float | None,
-    eval_seed: int,
-    policy: str = POLICY_FILE,
-) -> None:
-    """Write a tail evaluation into ``run_dir``: ``tail.npz`` (``episode_returns [E]`` raw,
-    ``visit_counts [grid, grid]``, the ``metrics`` and ``dataset_worst`` as scalars, NaN for
-    none), then ``tail.json`` (the ``metrics``, ``dataset_worst``, ``episodes``, ``eval_seed``,
-    ``policy``: the evaluated file's name), each atomically."""
-    from riskmarl.evaluate import TAIL_LEVELS
-
-    returns = np.asarray(episode_returns, dtype=np.float64)
-    arrays: dict[str, Any] = {
-        "episode_returns": returns,
-        "visit_counts": np.asarray(counts, dtype=np.int64),
-        "tail_levels": np.asarray(TAIL_LEVELS, dtype=np.float64),
-        "dataset_worst": np.float64(math.nan if dataset_worst is None else dataset_worst),
-        "eval_seed": np.int64(eval_seed),
-        **{key: np.float64(value) for key, value in metrics.items()},
-    }
-    with atomic_path(run_dir / TAIL_ARRAYS_FILE) as tmp, open(tmp, "wb") as handle:
-        np.savez(handle, **arrays)
-    record = {k: float(v) for k, v in metrics.items()}
-    info = {**record, "dataset_worst": dataset_worst, "episodes": int(returns.size), "eval_seed": int(eval_seed)}
-    atomic_write_json(run_dir / TAIL_FILE, {**info, "policy": policy})
-
-
-def record_frontier(cell: CellSpec, run_dir: Path) -> None:
-    """The extra ``frontier``: the run's final policy acting greedily on each measure of
-    :data:`riskmarl.experiments.registry.FRONTIER_MEASURES` its head can represent (a xi-scaled
-    head, a *reference* run, acts on its own measure only), each on
-    :func:`~riskmarl.experiments.registry.frontier_episodes` test episodes from
-    :data:`riskmarl.evaluate.TEST_SEED`; the rows (:data:`riskmarl.frontier.COLUMNS`, the run
-    labelled ``runs/<cell name>``) go to ``frontier.csv``."""
-    from riskmarl.evaluate import TEST_SEED
-    from riskmarl.experiments.registry import FRONTIER_MEASURES, frontier_episodes
-    from riskmarl.frontier import FrontierRun, run_frontier, write_frontier_csv
-    from riskmarl.policy import load_policy
-
-    path = run_dir / POLICY_FILE
-    policy = load_policy(path)
-    reference = policy.head == "fixed" and policy.risk_level < 1.0
-    run = FrontierRun(
-        f"runs/{run_dir.name}", policy, "reference" if reference else "frontier", file_sha256(path)
-    )
-    episodes = frontier_episodes(evaluation_settings(cell)[0])
-    measures = () if reference else FRONTIER_MEASURES
-    rows = run_frontier([run], measures, episodes, TEST_SEED, warn=None)
-    write_frontier_csv(run_dir / FRONTIER_FILE, rows)
-
-
-#: How each extra (and the tail evaluation) is computed from a finished run folder.
-EXTRA_FUNCTIONS: dict[str, Callable[[CellSpec, Path], None]] = {
-    "trajectory": record_trajectory,
-    "frontier": record_frontier,
-    TAIL: record_tail,
-}
-
-
-def cell_outputs(cell: CellSpec, run_dir: Path) -> tuple[str, ...]:
-    """What ``cell`` computes from its finished run besides its metrics: its extras, then the tail
-    evaluation (:data:`TAIL`) if it has a policy to evaluate (:func:`tail_policy_path`)."""
-    tail = (TAIL,) if tail_policy_path(cell, run_dir) is not None else ()
-    return (*cell.extras, *tail)
-
-
-def missing_extras(run_dir: Path, cell: CellSpec) -> list[str]:
-    """The outputs (:func:`cell_outputs`) whose files are not in ``run_dir`` yet (for the tail
-    evaluation: ``tail.json`` or ``tail.npz``)."""
-
-    def files(output: str) -> tuple[str, ...]:
-        return (EXTRA_FILES[output], TAIL_ARRAYS_FILE) if output == TAIL else (EXTRA_FILES[output],)
-
-    return [e for e in cell_outputs(cell, run_dir) if not all((run_dir / f).is_file() for f in files(e))]
 
 
 def run_dir_of(out: str | os.PathLike[str], cell: CellSpec) -> Path:
@@ -491,7 +274,7 @@ def execute_cell(
                 if not missing:
                     return {"name": cell.name, "status": "skipped", "error": "", "wall_s": 0.0}
                 if TAIL in missing and cell.needs_dataset():  # the tail needs the dataset's worst episode
-                    ensure_dataset(out_path / "datasets", cell.env_config(), cell.data_params(), collect=collect)
+                    cell_dataset(cell, out_path, collect)
                 for extra in missing:  # a finished run that another experiment (or version) asked for more
                     EXTRA_FUNCTIONS[extra](cell, run_dir)
                 return _done(run_dir, cell, start)
@@ -502,7 +285,7 @@ def execute_cell(
             if cell.kind == "idle":
                 evaluate_idle(cell, run_dir)
             else:
-                dataset = ensure_dataset(out_path / "datasets", cell.env_config(), cell.data_params(), collect=collect)
+                dataset = cell_dataset(cell, out_path, collect)
                 engine = trainer if trainer is not None else LearnerTrainer()
                 if cell.kind == "behaviour":
                     engine.behaviour(cell, dataset, run_dir)
@@ -535,7 +318,10 @@ def cell_stack_key(cell: CellSpec) -> str | None:
         return None  # the cell fails on its own, with its own message
     if can_stack(config) is not None:
         return None
-    data = dataset_key(cell.env_config(), cell.data_params()) if cell.needs_dataset() else ""
+    if cell.dataset is not None:
+        data = f"file:{cell.dataset}"
+    else:
+        data = dataset_key(cell.env_spec(), cell.data_params()) if cell.needs_dataset() else ""
     return f"{data}|{stack_key(config)}"
 
 
@@ -585,7 +371,7 @@ def _train_group(cells: list[CellSpec], out: Path, collect: CollectFn | None) ->
             atomic_write_json(run_dir / CELL_FILE, cell.to_dict())
             (run_dir / ERROR_FILE).unlink(missing_ok=True)
             (run_dir / CELL_STATUS_FILE).unlink(missing_ok=True)
-        dataset = ensure_dataset(out / "datasets", cells[0].env_config(), cells[0].data_params(), collect=collect)
+        dataset = cell_dataset(cells[0], out, collect)
         configs = [build_train_config(c, dataset) for c in cells]
         resume = [(d / "config.json").is_file() for d in dirs]
         try:
@@ -670,12 +456,15 @@ __all__ = [
     "TAIL",
     "TAIL_ARRAYS_FILE",
     "TAIL_FILE",
+    "TEST",
+    "TEST_FILE",
     "TRAIN_FIELDS_SET_BY_SWEEP",
     "TRAJECTORY_FILE",
     "LearnerTrainer",
     "Trainer",
     "build_train_config",
     "cached_cell_dataset",
+    "cell_dataset",
     "cell_outputs",
     "cell_row",
     "cell_stack_key",
@@ -694,6 +483,7 @@ __all__ = [
     "out_of",
     "record_failure",
     "record_tail",
+    "record_test",
     "record_trajectory",
     "run_dir_of",
     "try_lock",

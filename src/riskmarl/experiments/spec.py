@@ -14,23 +14,37 @@ parameter, so that a sweep over seeds trains several times on *one* dataset, as 
 Each cell's run folder is named by its parameters, e.g.
 ``algo=ma-ccqr__fraction=0.06__power_weight=500__seed=0``: the algorithm first, then the keys in
 :attr:`CellSpec.name_keys` (sorted), then the seed.
+
+**The env of a cell** is a UAV scenario (``scenario`` and the ``env`` overrides, as the paper's
+cells have), a PettingZoo env (:attr:`CellSpec.pz_env`, ``--env MODULE:CALLABLE --env-kwargs
+JSON``), or the env of a given dataset (:attr:`CellSpec.dataset`, ``--dataset FILE|NAME``: the
+UAV config or PettingZoo spec in its metadata). :meth:`CellSpec.env_spec` gives it as an
+:class:`~riskmarl.envs.EnvConfig` or a :class:`~riskmarl.envs.pz.PZEnvSpec`. The PettingZoo env
+and the given dataset enter a cell's identity (:meth:`CellSpec.canonical`) and its dataset key
+only when they are set, so the identities and keys of UAV-scenario cells are what they were.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import itertools
 import json
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
 
 from riskmarl.configs import parse_value
 from riskmarl.envs import EnvConfig, resolve
 from riskmarl.errors import ConfigError
 from riskmarl.validation import check_int, check_number, check_seed
+
+if TYPE_CHECKING:
+    from riskmarl.envs.pz import PZEnvSpec
+
 
 #: A cell trains an offline algorithm ("train"), evaluates the dataset's behaviour policy
 #: ("behaviour": the online MA-DQN row of Table III) or evaluates the idle policy, every UAV
@@ -133,9 +147,38 @@ class CellSpec:
     (folder name, :meth:`canonical`): a finished cell that lacks one computes it without training
     again, and two requests of one cell with different extras are one cell with both."""
 
+    pz_env: dict[str, Any] | None = None
+    """A PettingZoo env instead of the UAV scenario: ``EnvRef.to_dict()`` (``import_path``,
+    ``kwargs``). None: the UAV scenario ``scenario`` with the ``env`` overrides."""
+
+    dataset: str | None = None
+    """A given dataset file (resolved path) that the cell trains on instead of collecting one;
+    the cell's env is the dataset's. None: the sweep collects the dataset of ``data``."""
+
+    test_episodes: int | None = None
+    """Test episodes of the final policy, from :data:`riskmarl.evaluate.TEST_SEED`, written to
+    ``test.json`` after training (a train cell), or the episodes of a behaviour cell's evaluation.
+    None: no final test (a behaviour cell evaluates on its ``eval_episodes``)."""
+
     def __post_init__(self) -> None:
         self.name_keys = tuple(self.name_keys)
         self.extras = tuple(self.extras)
+        if self.pz_env is not None and self.dataset is not None:
+            raise ConfigError("env: a cell names a PettingZoo env or a dataset, not both; allowed: one of them")
+        if (self.pz_env is not None or self.dataset is not None) and self.env:
+            raise ConfigError(
+                f"env: {', '.join(sorted(self.env))}: fields of the UAV scenario, for a cell whose env is "
+                f"{'a PettingZoo env' if self.pz_env is not None else 'its dataset'}; allowed: none"
+            )
+        if self.dataset is not None and self.data:
+            raise ConfigError(
+                f"data: {', '.join(sorted(self.data))}: collection parameters, for a cell that trains on a given "
+                "dataset; allowed: none"
+            )
+        if self.kind == "idle" and not self.is_scenario:
+            raise ConfigError("kind: an idle cell evaluates a UAV scenario's idle policy; allowed: a UAV scenario")
+        if self.test_episodes is not None:
+            check_int("test_episodes", self.test_episodes, 1)
         if self.kind not in CELL_KINDS:
             raise ConfigError(f"kind: {self.kind!r} is not a cell kind; allowed: {', '.join(CELL_KINDS)}")
         for extra in self.extras:
@@ -151,9 +194,31 @@ class CellSpec:
                 )
 
     # -------------------------------------------------------------- parameters
+    @property
+    def is_scenario(self) -> bool:
+        """Whether the cell's env is a UAV scenario of its own (no PettingZoo env, no given dataset)."""
+        return self.pz_env is None and self.dataset is None
+
+    def env_label(self) -> str:
+        """The env in one line: the scenario's name, the PettingZoo env's ``MODULE:CALLABLE {kwargs}``,
+        or the given dataset's env (:attr:`riskmarl.envs.meta.EnvMeta.name`)."""
+        if self.pz_env is not None:
+            from riskmarl.envs.pz import EnvRef
+
+            return EnvRef.from_dict(self.pz_env).text()
+        if self.dataset is not None:
+            from riskmarl.envs.meta import env_meta
+
+            return env_meta(self.env_spec()).name
+        return self.scenario
+
     def params(self) -> dict[str, Any]:
-        """Every override by key (env, data, learner) plus ``scenario``."""
-        return {"scenario": self.scenario, **self.env, **self.data, **self.learner}
+        """Every override by key (env, data, learner) plus ``scenario``; a cell whose env is not a
+        scenario of its own has ``env`` (:meth:`env_label`) instead, and ``dataset`` if it has one."""
+        if self.is_scenario:
+            return {"scenario": self.scenario, **self.env, **self.data, **self.learner}
+        given = {"dataset": self.dataset} if self.dataset is not None else {}
+        return {"env": self.env_label(), **given, **self.data, **self.learner}
 
     def param(self, key: str, default: Any = None) -> Any:
         return self.params().get(key, default)
@@ -171,8 +236,21 @@ class CellSpec:
         """The name without the seed: cells of one group differ only in their training seed."""
         return self.name.rsplit("__seed=", 1)[0]
 
-    def env_config(self) -> EnvConfig:
+    def env_spec(self) -> EnvConfig | PZEnvSpec:
+        """The cell's env (module docstring): the scenario's config, the PettingZoo env's spec
+        (probed once per process) or the given dataset's env."""
+        if self.dataset is not None:
+            return dataset_env(self.dataset)
+        if self.pz_env is not None:
+            return _probed_env(json.dumps(self.pz_env, sort_keys=True))
         return resolve(self.scenario, **self.env)
+
+    def env_config(self) -> EnvConfig:
+        """The cell's UAV config; :class:`ConfigError` for a cell on another env."""
+        env = self.env_spec()
+        if not isinstance(env, EnvConfig):
+            raise ConfigError(f"cell {self.name}: its env is {env.ref.text()}, not a UAV scenario")
+        return env
 
     def data_params(self) -> DataParams:
         return DataParams(**self.data)
@@ -190,6 +268,9 @@ class CellSpec:
         }
         if self.extras:
             out["extras"] = list(self.extras)
+        for name in ("pz_env", "dataset", "test_episodes"):  # only when set: UAV cells keep their identity
+            if getattr(self, name) is not None:
+                out[name] = getattr(self, name)
         return out
 
     @classmethod
@@ -204,6 +285,9 @@ class CellSpec:
             name_keys=tuple(data.get("name_keys", ())),
             kind=data.get("kind", "train"),
             extras=tuple(data.get("extras", ())),
+            pz_env=data.get("pz_env"),
+            dataset=data.get("dataset"),
+            test_episodes=data.get("test_episodes"),
         )
 
     def canonical(self) -> str:
@@ -219,6 +303,43 @@ class CellSpec:
 
 
 _MISSING = object()
+
+
+@functools.lru_cache(maxsize=32)
+def _probed_env(ref_json: str) -> PZEnvSpec:
+    from riskmarl.envs.pz import EnvRef, probe_env
+
+    return probe_env(EnvRef.from_dict(json.loads(ref_json)))
+
+
+@functools.lru_cache(maxsize=32)
+def _dataset_env_at(path: str, stamp: tuple[int, int]) -> EnvConfig | PZEnvSpec:
+    from riskmarl.data import load_dataset
+
+    data = load_dataset(path)
+    return data.env_spec if data.env_spec is not None else data.env_config
+
+
+def dataset_env(path: str | Path) -> EnvConfig | PZEnvSpec:
+    """The env of the dataset file ``path`` (its metadata's UAV config or PettingZoo spec), read
+    once per process and file version."""
+    stat = Path(path).stat()
+    return _dataset_env_at(str(path), (stat.st_mtime_ns, stat.st_size))
+
+
+def env_record(env: EnvConfig | PZEnvSpec) -> dict[str, Any]:
+    """The env as JSON, what the dataset keys hash and tasks pass: ``{"env_config": ...}`` for a
+    UAV config, ``{"env": ...}`` for a PettingZoo spec (the keys of a run's ``config.json``)."""
+    return {"env_config": env.to_dict()} if isinstance(env, EnvConfig) else {"env": env.to_dict()}
+
+
+def env_from_record(record: dict[str, Any]) -> EnvConfig | PZEnvSpec:
+    """The env of :func:`env_record`."""
+    if "env_config" in record:
+        return EnvConfig.from_dict(record["env_config"])
+    from riskmarl.envs.pz import PZEnvSpec
+
+    return PZEnvSpec.from_dict(record["env"])
 
 
 def format_value(value: Any) -> str:
@@ -253,8 +374,9 @@ def _jsonable(value: Any) -> Any:
 
 
 # ------------------------------------------------------------------------- dataset cache key
-def dataset_key(env_config: EnvConfig, data: DataParams, version: str | None = None) -> str:
-    """Content address of a dataset: 16 hex digits of the SHA-256 of the resolved env config, the
+def dataset_key(env_config: EnvConfig | PZEnvSpec, data: DataParams, version: str | None = None) -> str:
+    """Content address of a dataset: 16 hex digits of the SHA-256 of the resolved env config (a
+    PettingZoo env's spec under the name ``env``: :func:`env_record`), the
     collection parameters (behaviour, fraction, start, episodes) and the data seed, plus the
     package version and the collector's procedure version
     (:data:`riskmarl.data.online_dqn.PROCEDURE_VERSION`): data of another procedure never
@@ -264,7 +386,7 @@ def dataset_key(env_config: EnvConfig, data: DataParams, version: str | None = N
     from riskmarl.data.online_dqn import PROCEDURE_VERSION
 
     payload = {
-        "env_config": env_config.to_dict(),
+        **env_record(env_config),
         "data": data.to_dict(),
         "riskmarl": version,
         "key_version": 1,
@@ -289,7 +411,7 @@ def experience_params(data: DataParams) -> dict[str, Any]:
     return out
 
 
-def experience_key(env_config: EnvConfig, data: DataParams, version: str | None = None) -> str:
+def experience_key(env_config: EnvConfig | PZEnvSpec, data: DataParams, version: str | None = None) -> str:
     """Content address of the behaviour's whole run (its *experience*) that the dataset of
     ``data`` is a slice of: 16 hex digits of the SHA-256 of the resolved env config, the
     collection parameters without the slice (:func:`experience_params`), the data seed, the
@@ -301,7 +423,7 @@ def experience_key(env_config: EnvConfig, data: DataParams, version: str | None 
     from riskmarl.data.online_dqn import PROCEDURE_VERSION
 
     payload = {
-        "env_config": env_config.to_dict(),
+        **env_record(env_config),
         "experience": experience_params(data),
         "riskmarl": version,
         "dataset_format": FORMAT_VERSION,
@@ -428,8 +550,13 @@ def expand_grid(
     fixed_env: dict[str, Any] | None = None,
     fixed_data: dict[str, Any] | None = None,
     fixed_learner: dict[str, Any] | None = None,
+    pz_env: dict[str, Any] | None = None,
+    dataset: str | None = None,
 ) -> list[CellSpec]:
     """Every combination of ``algos x grid values x seeds`` as cells (seeds vary fastest).
+
+    ``pz_env`` (a PettingZoo env, ``EnvRef.to_dict()``) or ``dataset`` (a dataset file) is every
+    cell's env instead of ``scenario`` (:class:`CellSpec`).
 
     ``grid`` holds ``(group, field, values)`` triples (from :func:`parse_set_values`); every grid
     field is part of the folder names, even with a single value, so that adding a value later
@@ -465,6 +592,8 @@ def expand_grid(
                     learner=dict(groups["learner"]),
                     name_keys=tuple(names),
                     kind="behaviour" if algo == BEHAVIOUR_ALGO else "train",
+                    pz_env=pz_env,
+                    dataset=dataset,
                 )
                 cells.append(cell)
     validate_cells(cells)
@@ -490,7 +619,7 @@ def validate_cells(cells: Iterable[CellSpec]) -> None:
     and refuse two cells with one folder name."""
     seen: dict[str, CellSpec] = {}
     for cell in cells:
-        cell.env_config()
+        cell.env_spec()
         cell.data_params()
         prev = seen.get(cell.name)
         if prev is not None and prev.canonical() != cell.canonical():
@@ -510,7 +639,10 @@ __all__ = [
     "CellSpec",
     "DataParams",
     "classify_key",
+    "dataset_env",
     "dataset_key",
+    "env_from_record",
+    "env_record",
     "expand_grid",
     "experience_key",
     "experience_params",

@@ -8,6 +8,13 @@ seeds. Written to ``DIR/summary.csv`` and ``DIR/summary.md``.
 The groups are sorted by their key columns (algorithm first, then the swept parameters by name)
 in natural order (:func:`natural_key`): numbers by value (100, 500, 1000, not 100, 1000, 500 as
 text), and a name before its extensions (``ma-ccqr`` before ``ma-ccqr-cvar`` and ``ma-ccqr-iqn``).
+
+**Envs and units.** Cells whose env is not a UAV scenario of their own (a PettingZoo env, a given
+dataset) have an ``env`` column (:meth:`~riskmarl.experiments.spec.CellSpec.env_label`). The
+returns are in each env's units (:meth:`riskmarl.envs.meta.EnvMeta.return_label`: the UAV world's
+divided by 1000, as in the paper; any other env's as it is), which ``summary.md`` states under its
+table. With the default metrics, a metric that no cell has (the UAV world's AoI and power in a
+PettingZoo env, violations where the env defines none) is left out rather than shown as n/a.
 """
 
 from __future__ import annotations
@@ -19,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from riskmarl.errors import ConfigError
+from riskmarl.errors import ConfigError, RiskmarlError
 from riskmarl.experiments.aggregate import aggregate, estimate_of
 from riskmarl.experiments.report import markdown_table
 from riskmarl.experiments.spec import CellSpec
@@ -44,7 +51,11 @@ def summarize(
     if not cells:
         raise ConfigError(f"DIR: {out}/runs holds no cell folder; allowed: the --out folder of a started sweep")
     rows = table_rows(out, cells)
+    if metrics is DEFAULT_METRICS:  # the defaults: only those some cell has
+        metrics = tuple(m for m in metrics if any(_finite(row.get(m)) for row in rows)) or DEFAULT_METRICS[:2]
     keys = ["algo"]
+    if any(not cell.is_scenario for cell in cells):
+        keys.append("env")
     for cell in cells:
         keys += [k for k in sorted(cell.name_keys) if k not in keys]
     for row in rows:
@@ -86,9 +97,32 @@ def summarize(
     atomic_write_text(
         out / "summary.md",
         "Mean over training seeds ± half-width of the 95 % percentile-bootstrap interval (10,000 resamples, "
-        "seed 0); n = finished seeds / seeds.\n\n" + text + "\n",
+        "seed 0); n = finished seeds / seeds.\n\n" + text + "\n\n" + units_text(cells) + "\n",
     )
     return summary, text
+
+
+def units_text(cells: Sequence[CellSpec]) -> str:
+    """The units of the returns, one sentence per distinct env of ``cells``
+    (:meth:`riskmarl.envs.meta.EnvMeta.return_label`)."""
+    from riskmarl.envs.meta import env_meta
+
+    lines: dict[str, None] = {}
+    for cell in cells:
+        try:
+            meta = env_meta(cell.env_spec())
+        except RiskmarlError:  # an env that cannot be built here: say nothing of its units
+            continue
+        unit = meta.return_unit or "in the env's own units"
+        lines[f"Returns of {meta.name}: the episode return, {unit}."] = None
+    return " ".join(lines)
+
+
+def _finite(value: Any) -> bool:
+    try:
+        return math.isfinite(float(value))
+    except (TypeError, ValueError):
+        return False
 
 
 def natural_key(value: Any) -> tuple[Any, ...]:
@@ -119,4 +153,4 @@ def natural_key(value: Any) -> tuple[Any, ...]:
     )
 
 
-__all__ = ["DEFAULT_METRICS", "natural_key", "summarize"]
+__all__ = ["DEFAULT_METRICS", "natural_key", "summarize", "units_text"]

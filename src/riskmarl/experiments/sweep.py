@@ -67,7 +67,15 @@ from riskmarl.experiments.cell import (
     validate_for_collector,
     validate_for_learner,
 )
-from riskmarl.experiments.spec import CellSpec, DataParams, dataset_key, merge_cells, validate_cells
+from riskmarl.experiments.spec import (
+    CellSpec,
+    DataParams,
+    dataset_key,
+    env_from_record,
+    env_record,
+    merge_cells,
+    validate_cells,
+)
 from riskmarl.io import atomic_write_csv, atomic_write_json, remove_stale_temporaries
 from riskmarl.validation import check_int
 
@@ -96,10 +104,11 @@ def collect_task(
 ) -> dict[str, str]:
     """Task: make sure the datasets ``data`` (of one collection: one experience, or one dataset)
     are in the cache. Returns the error of each dataset that could not be made, by dataset key;
-    a failed collection of their shared experience raises (all of them need it)."""
-    env_config = EnvConfig.from_dict(env)
+    a failed collection of their shared experience raises (all of them need it). ``env`` is the
+    env's :func:`~riskmarl.experiments.spec.env_record` (a UAV config or a PettingZoo spec)."""
+    env_config = env_from_record(env)
     params = [DataParams(**d) for d in data]
-    if len(params) > 1 and shares_experience(params[0], collect):
+    if len(params) > 1 and isinstance(env_config, EnvConfig) and shares_experience(params[0], collect, env_config):
         ensure_experience(Path(root), env_config, params[0], collect)
     errors: dict[str, str] = {}
     for item in params:
@@ -241,10 +250,10 @@ def _schedule(
     tasks: dict[str, _CollectionTask] = {}  # by collection key (cache.collection_of)
     ready: list[CellSpec] = []
     for cell in pending:
-        if not cell.needs_dataset():
+        if not cell.needs_dataset() or cell.dataset is not None:  # no dataset, or a given one
             ready.append(cell)
             continue
-        env_config, data = cell.env_config(), cell.data_params()
+        env_config, data = cell.env_spec(), cell.data_params()
         key = dataset_key(env_config, data)
         if cached_dataset_path(root, key) is not None:
             ready.append(cell)
@@ -252,7 +261,7 @@ def _schedule(
         found = collection_of(root, env_config, data, collect)
         task = tasks.get(found.key)
         if task is None:
-            task = tasks[found.key] = _CollectionTask(env_config.to_dict(), found.progress_file)
+            task = tasks[found.key] = _CollectionTask(env_record(env_config), found.progress_file)
             state.collections[found.key] = CollectionState(0 if found.collected else data.episodes)
         if key not in task.keys:
             task.keys.append(key)
