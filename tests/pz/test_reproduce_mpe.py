@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from riskmarl.cli import main
-from riskmarl.experiments import mpe
+from riskmarl.experiments import registry as mpe
 
 TINY = mpe.MpeProfile(
     dqn_episodes=16, dqn_updates_per_step=1, medium_episodes=8, epochs=1, eval_episodes=2, test_episodes=4, seeds=1

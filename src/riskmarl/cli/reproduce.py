@@ -248,13 +248,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_mpe(args: argparse.Namespace, out: str) -> int:
-    """``reproduce mpe`` (:mod:`riskmarl.experiments.mpe`): local processes only."""
+    """``reproduce mpe`` (:func:`riskmarl.experiments.reproduce.reproduce_mpe`): the registry's mpe
+    cells as one sweep on the local pool."""
     from riskmarl.errors import ConfigError
-    from riskmarl.experiments import mpe
+    from riskmarl.experiments.reproduce import reproduce_mpe
 
     if args.backend != "local":
         raise ConfigError("--backend: reproduce mpe runs on the local backend only; allowed: local")
-    result = mpe.reproduce_mpe(
+    result = reproduce_mpe(
         out,
         seeds=args.seeds,
         dqn_episodes=args.collect_episodes,
@@ -264,6 +265,8 @@ def _run_mpe(args: argparse.Namespace, out: str) -> int:
         eval_episodes=args.eval_episodes,
         progress=not args.no_progress,
     )
+    if result["failed"]:
+        print(f"{len(result['failed'])} cells failed; see DIR/mpe/runs/<cell>/error.txt")
     print(f"wall time {result['wall_s']:.1f} s")
     print(f"report: {result['report']} (table {result['markdown']}, rows {result['csv']})")
-    return 0
+    return 1 if result["failed"] else 0

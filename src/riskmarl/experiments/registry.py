@@ -36,6 +36,14 @@ published code's defects switched on (:data:`ABLATION_VARIANTS`, :attr:`Experime
 at a time and all together, beside the paper's equations; its renderer is
 :mod:`riskmarl.experiments.render_ablation`. A variant's learner overrides are part of its cells'
 folder names, so the paper-equations variant's cells are Table III's and the frontier's cells.
+
+``mpe`` (:data:`MPE`, ``riskmarl reproduce mpe``, not in ``all``) is not an experiment of the paper
+nor of the UAV world: offline MARL baselines on mpe2's ``simple_spread``. Its cells are cells like
+every other's, on a given dataset (:attr:`CellSpec.dataset`, as ``riskmarl sweep --dataset``):
+the ``medium`` dataset that :mod:`riskmarl.experiments.reproduce` collects first (epsilon-greedy
+rollouts of an online independent DQN), one train cell per algorithm of :data:`MPE_ALGOS` and
+seed, each with a final test (:attr:`CellSpec.test_episodes`, ``test.json``), and one behaviour
+cell per seed (the medium behaviour as it collected, its exploration drawn by the seed).
 """
 
 from __future__ import annotations
@@ -381,6 +389,86 @@ def experiment_names(experiment: str) -> list[str]:
     return [experiment]
 
 
+# ------------------------------------------------------------------------------------------- mpe
+#: The env of ``reproduce mpe`` and its kwargs (mpe2 1.2.0 names it simple_spread_v4).
+MPE_ENV = "mpe2.simple_spread_v4:parallel_env"
+MPE_KWARGS: dict[str, Any] = {"N": 3, "continuous_actions": False, "max_cycles": 25}
+#: The rows of its table, in order (the behaviour policy is added as the last row).
+MPE_ALGOS = ("ma-bc", "ma-ccql", "ma-qmix-cql", "ma-ccqr", "ma-ccqr-iqn", "ma-cfcql")
+#: The label of the behaviour policy's row.
+BEHAVIOUR_ROW = "behaviour (medium)"
+
+
+@dataclass(frozen=True)
+class MpeProfile:
+    """The sizes of ``reproduce mpe`` (``--quick`` shrinks them)."""
+
+    dqn_episodes: int = 1000
+    """Episodes of the online DQN that becomes the behaviour policy."""
+    dqn_updates_per_step: int = 4
+    """Its gradient steps per step of the 16 env copies."""
+    dqn_epsilon_decay_steps: int = 15_000
+    """Its exploration's decay, in environment steps."""
+    medium_episodes: int = 200
+    """Episodes of the medium dataset (25 steps each)."""
+    medium_epsilon: float = 0.3
+    """The medium behaviour's epsilon (the UAV env's default for medium)."""
+    epochs: int = 30
+    eval_episodes: int = 10
+    """Test episodes after every epoch (the learning curve in metrics.csv)."""
+    test_episodes: int = 200
+    """Test episodes of each final policy (the table)."""
+    seeds: int = 5
+
+
+FULL_MPE = MpeProfile()
+QUICK_MPE = MpeProfile(
+    dqn_episodes=160, medium_episodes=40, epochs=3, eval_episodes=5, test_episodes=20, seeds=2
+)
+
+
+def resolve_mpe_profile(
+    quick: bool,
+    seeds: int | None = None,
+    dqn_episodes: int | None = None,
+    epochs: int | None = None,
+    eval_episodes: int | None = None,
+) -> MpeProfile:
+    """:data:`QUICK_MPE` or :data:`FULL_MPE` (read when called), with the given fields replaced
+    (validated, named by their flags)."""
+    profile = QUICK_MPE if quick else FULL_MPE
+    for flag, name, value in (
+        ("--seeds", "seeds", seeds),
+        ("--collect-episodes", "dqn_episodes", dqn_episodes),
+        ("--epochs", "epochs", epochs),
+        ("--eval-episodes", "eval_episodes", eval_episodes),
+    ):
+        if value is not None:
+            check_int(flag, value, 1)
+            profile = replace(profile, **{name: value})  # type: ignore[arg-type]
+    return profile
+
+
+def mpe_cells(dataset: str, profile: MpeProfile) -> list[CellSpec]:
+    """The cells of ``reproduce mpe`` on the medium dataset file ``dataset``: every algorithm of
+    :data:`MPE_ALGOS` x seed (``profile.epochs`` epochs, ``profile.eval_episodes`` test episodes
+    after each, a final test on ``profile.test_episodes``), then the behaviour on the final test's
+    episodes once per seed."""
+    learner = {"epochs": profile.epochs, "eval_episodes": profile.eval_episodes}
+    cells = [
+        CellSpec(algo, seed, learner=dict(learner), dataset=dataset, test_episodes=profile.test_episodes)
+        for algo in MPE_ALGOS
+        for seed in range(profile.seeds)
+    ]
+    cells += [
+        CellSpec(
+            BEHAVIOUR_ALGO, seed, learner={"eval_episodes": profile.test_episodes}, kind="behaviour", dataset=dataset
+        )
+        for seed in range(profile.seeds)
+    ]
+    return cells
+
+
 def experiment_cells(names: Sequence[str], profile: Profile, seeds: int) -> list[CellSpec]:
     """The cells of the experiments ``names`` (idle cells included), each cell once, with the
     extras that any of the experiments asks of it."""
@@ -391,6 +479,7 @@ __all__ = [
     "ABLATION_ALGOS",
     "ABLATION_OPTIONS",
     "ABLATION_VARIANTS",
+    "BEHAVIOUR_ROW",
     "EXPERIMENTS",
     "EXPERIMENT_DEFS",
     "FRONTIER_ALGOS",
@@ -398,12 +487,18 @@ __all__ = [
     "FRONTIER_EPISODES_FACTOR",
     "FRONTIER_MEASURES",
     "FULL",
+    "FULL_MPE",
     "IDLE_NAME_KEYS",
+    "MPE_ALGOS",
+    "MPE_ENV",
+    "MPE_KWARGS",
     "NAME_KEYS",
     "PAPER_VARIANT",
     "QUICK",
+    "QUICK_MPE",
     "TRADEOFF_POWER_WEIGHTS",
     "Experiment",
+    "MpeProfile",
     "Profile",
     "Setting",
     "experiment_cells",
@@ -411,5 +506,7 @@ __all__ = [
     "frontier_episodes",
     "make_cell",
     "make_idle_cell",
+    "mpe_cells",
+    "resolve_mpe_profile",
     "resolve_profile",
 ]

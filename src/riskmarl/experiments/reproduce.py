@@ -10,6 +10,10 @@ parts:
 - :mod:`~riskmarl.experiments.writer`: writes the artifacts, the report and the ledger
   ``DIR/reproduce.json``.
 
+``reproduce_mpe(DIR)`` (``riskmarl reproduce mpe``) collects its two PettingZoo datasets, runs the
+registry's mpe cells as the sweep ``DIR/mpe`` on the same backends, and writes its report
+(:mod:`~riskmarl.experiments.render_mpe`).
+
 All experiments of one folder share its cells and its dataset cache: a cell that two experiments
 need (Fig. 4 and Fig. 6, Table III and the lambda = 500 point of Fig. 8) runs once. What a figure
 needs besides the metrics is computed by cells too (the idle point of Figs. 5 and 8 by an idle
@@ -25,9 +29,11 @@ training seeds on one dataset (data seed 0). ``--quick`` runs the same code with
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -40,18 +46,24 @@ from riskmarl.experiments.registry import (
     EXPERIMENT_DEFS,
     EXPERIMENTS,
     FULL,
+    MPE_ENV,
+    MPE_KWARGS,
     QUICK,
     TRADEOFF_POWER_WEIGHTS,
     Experiment,
+    MpeProfile,
     Profile,
     Setting,
     experiment_cells,
     experiment_names,
+    mpe_cells,
+    resolve_mpe_profile,
     resolve_profile,
 )
 from riskmarl.experiments.render import convergence_epoch, render_report
 from riskmarl.experiments.render_ablation import render_ablation  # noqa: F401 (registers the renderer "ablation")
 from riskmarl.experiments.render_frontier import render_frontier  # registers the renderer "frontier"
+from riskmarl.experiments.render_mpe import mpe_rows, write_mpe
 from riskmarl.experiments.sweep import run_sweep
 from riskmarl.experiments.writer import LEDGER, read_ledger, write_artifacts, write_report
 from riskmarl.validation import check_int
@@ -141,6 +153,86 @@ def reproduce(
     return ReproduceResult(out, md, html, {n: tables[n] for n in names if n in tables}, sweep.failed, total)
 
 
+def mpe_datasets(root: Path, profile: MpeProfile, progress: bool) -> tuple[Path, Path]:
+    """The datasets of ``reproduce mpe`` in ``root/datasets`` (collected once; reused when
+    present): the online independent DQN's run with its final networks, the behaviour policy
+    (``online-dqn.h5``, ``online-dqn.policy.pt``), and the ``medium`` dataset of epsilon-greedy
+    rollouts of that policy (``medium.h5``). The collector writes each file atomically."""
+    from riskmarl.data.collect import behaviour_policy_path
+    from riskmarl.data.pz_collect import collect_pz_dataset
+    from riskmarl.envs.pz import spec_from_cli
+    from riskmarl.errors import ConfigError
+
+    try:
+        spec = spec_from_cli(MPE_ENV, json.dumps(MPE_KWARGS))
+    except ConfigError as exc:
+        raise ConfigError(f"{exc} (reproduce mpe needs the optional extra: pip install 'riskmarl[mpe]')") from None
+    folder = root / "datasets"
+    folder.mkdir(parents=True, exist_ok=True)
+    dqn = folder / "online-dqn.h5"
+    policy = behaviour_policy_path(dqn)
+    if not (dqn.is_file() and policy.is_file()):
+        collect_pz_dataset(
+            spec,
+            dqn,
+            "online-dqn",
+            episodes=profile.dqn_episodes,
+            seed=0,
+            progress=progress,
+            updates_per_step=profile.dqn_updates_per_step,
+            epsilon_decay_steps=profile.dqn_epsilon_decay_steps,
+        )
+    medium = folder / "medium.h5"
+    if not medium.is_file():
+        collect_pz_dataset(
+            spec,
+            medium,
+            "medium",
+            fraction=1.0,
+            start=0.0,
+            episodes=profile.medium_episodes,
+            seed=1,
+            progress=progress,
+            policy=str(policy),
+            epsilon=profile.medium_epsilon,
+        )
+    return policy, medium
+
+
+def reproduce_mpe(
+    out: str | os.PathLike[str],
+    seeds: int | None = None,
+    dqn_episodes: int | None = None,
+    quick: bool = False,
+    workers: int | None = None,
+    epochs: int | None = None,
+    eval_episodes: int | None = None,
+    progress: bool = True,
+    echo: Callable[[str], None] = print,
+    backend: str = "local",
+    address: str | None = None,
+) -> dict[str, Any]:
+    """``reproduce mpe`` (:data:`riskmarl.experiments.registry.MPE_ALGOS` on mpe2's simple_spread)
+    into ``out/mpe``: the datasets (:func:`mpe_datasets`), then the registry's cells
+    (:func:`~riskmarl.experiments.registry.mpe_cells`) as one sweep of ``out/mpe`` on ``backend``
+    (:func:`~riskmarl.experiments.sweep.run_sweep`: resumable, a rerun skips finished cells), then
+    the report (:mod:`riskmarl.experiments.render_mpe`). Returns the table's rows and the paths."""
+    profile = resolve_mpe_profile(quick, seeds, dqn_episodes, epochs, eval_episodes)
+    root = Path(out) / "mpe"
+    start = time.perf_counter()
+    _, medium = mpe_datasets(root, profile, progress)
+    cells = mpe_cells(str(medium.absolute()), profile)
+    command = " ".join(["riskmarl", *sys.argv[1:]])
+    sweep = run_sweep(
+        cells, root, backend=backend, workers=workers, address=address, progress=progress, command=command
+    )
+    rows = mpe_rows(root, cells)
+    wall = time.perf_counter() - start
+    written = write_mpe(root, rows, profile, wall, medium)
+    echo(written["table"])
+    return {"rows": rows, "wall_s": wall, "failed": sweep.failed, **{k: v for k, v in written.items() if k != "table"}}
+
+
 def build_report(out: str | os.PathLike[str]) -> tuple[Path, Path]:
     """Build the report of the reproduction folder ``out`` again from its run folders and its
     ledger: figures, tables, ``report.md`` and ``report.html``. Trains nothing and runs no rollout."""
@@ -167,7 +259,9 @@ __all__ = [
     "build_report",
     "convergence_epoch",
     "experiment_cells",
+    "mpe_datasets",
     "render_frontier",
     "reproduce",
+    "reproduce_mpe",
     "resolve_profile",
 ]

@@ -27,19 +27,28 @@ only when they are set, so the identities and keys of UAV-scenario cells are wha
 from __future__ import annotations
 
 import dataclasses
-import functools
 import hashlib
 import itertools
 import json
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from riskmarl.configs import parse_value
 from riskmarl.envs import EnvConfig, resolve
 from riskmarl.errors import ConfigError
+from riskmarl.experiments.keys import (
+    ONLINE_BEHAVIOURS,
+    _jsonable,
+    dataset_env,
+    dataset_key,
+    env_from_record,
+    env_record,
+    experience_key,
+    experience_params,
+    probed_env,
+)
 from riskmarl.validation import check_int, check_number, check_seed
 
 if TYPE_CHECKING:
@@ -242,7 +251,7 @@ class CellSpec:
         if self.dataset is not None:
             return dataset_env(self.dataset)
         if self.pz_env is not None:
-            return _probed_env(json.dumps(self.pz_env, sort_keys=True))
+            return probed_env(json.dumps(self.pz_env, sort_keys=True))
         return resolve(self.scenario, **self.env)
 
     def env_config(self) -> EnvConfig:
@@ -305,42 +314,6 @@ class CellSpec:
 _MISSING = object()
 
 
-@functools.lru_cache(maxsize=32)
-def _probed_env(ref_json: str) -> PZEnvSpec:
-    from riskmarl.envs.pz import EnvRef, probe_env
-
-    return probe_env(EnvRef.from_dict(json.loads(ref_json)))
-
-
-@functools.lru_cache(maxsize=32)
-def _dataset_env_at(path: str, stamp: tuple[int, int]) -> EnvConfig | PZEnvSpec:
-    from riskmarl.data import load_dataset
-
-    data = load_dataset(path)
-    return data.env_spec if data.env_spec is not None else data.env_config
-
-
-def dataset_env(path: str | Path) -> EnvConfig | PZEnvSpec:
-    """The env of the dataset file ``path`` (its metadata's UAV config or PettingZoo spec), read
-    once per process and file version."""
-    stat = Path(path).stat()
-    return _dataset_env_at(str(path), (stat.st_mtime_ns, stat.st_size))
-
-
-def env_record(env: EnvConfig | PZEnvSpec) -> dict[str, Any]:
-    """The env as JSON, what the dataset keys hash and tasks pass: ``{"env_config": ...}`` for a
-    UAV config, ``{"env": ...}`` for a PettingZoo spec (the keys of a run's ``config.json``)."""
-    return {"env_config": env.to_dict()} if isinstance(env, EnvConfig) else {"env": env.to_dict()}
-
-
-def env_from_record(record: dict[str, Any]) -> EnvConfig | PZEnvSpec:
-    """The env of :func:`env_record`."""
-    if "env_config" in record:
-        return EnvConfig.from_dict(record["env_config"])
-    from riskmarl.envs.pz import PZEnvSpec
-
-    return PZEnvSpec.from_dict(record["env"])
-
 
 def format_value(value: Any) -> str:
     """A short, file-name-safe text for a parameter value.
@@ -365,75 +338,7 @@ def format_value(value: Any) -> str:
     return text
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    return value
-
-
 # ------------------------------------------------------------------------- dataset cache key
-def dataset_key(env_config: EnvConfig | PZEnvSpec, data: DataParams, version: str | None = None) -> str:
-    """Content address of a dataset: 16 hex digits of the SHA-256 of the resolved env config (a
-    PettingZoo env's spec under the name ``env``: :func:`env_record`), the
-    collection parameters (behaviour, fraction, start, episodes) and the data seed, plus the
-    package version and the collector's procedure version
-    (:data:`riskmarl.data.online_dqn.PROCEDURE_VERSION`): data of another procedure never
-    matches. Same key -> one file."""
-    if version is None:
-        from riskmarl import __version__ as version
-    from riskmarl.data.online_dqn import PROCEDURE_VERSION
-
-    payload = {
-        **env_record(env_config),
-        "data": data.to_dict(),
-        "riskmarl": version,
-        "key_version": 1,
-        "collector": PROCEDURE_VERSION,
-    }
-    text = json.dumps(_jsonable(payload), sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-#: Behaviours whose whole run one collection makes for every slice (``online-dqn`` and ``replay``
-#: are one run of the online DQN: the slice is cut from its experience afterwards).
-ONLINE_BEHAVIOURS: tuple[str, ...] = ("online-dqn", "replay")
-
-
-def experience_params(data: DataParams) -> dict[str, Any]:
-    """What determines the behaviour's run of ``data``: every collection parameter but the slice
-    (``fraction``, ``start``), with ``replay`` named ``online-dqn`` (one run)."""
-    out = data.to_dict()
-    del out["fraction"], out["start"]
-    if out["behaviour"] in ONLINE_BEHAVIOURS:
-        out["behaviour"] = ONLINE_BEHAVIOURS[0]
-    return out
-
-
-def experience_key(env_config: EnvConfig | PZEnvSpec, data: DataParams, version: str | None = None) -> str:
-    """Content address of the behaviour's whole run (its *experience*) that the dataset of
-    ``data`` is a slice of: 16 hex digits of the SHA-256 of the resolved env config, the
-    collection parameters without the slice (:func:`experience_params`), the data seed, the
-    package version and the dataset format version. Datasets that differ only in ``fraction`` /
-    ``start`` have one experience key."""
-    if version is None:
-        from riskmarl import __version__ as version
-    from riskmarl.data.dataset import FORMAT_VERSION
-    from riskmarl.data.online_dqn import PROCEDURE_VERSION
-
-    payload = {
-        **env_record(env_config),
-        "experience": experience_params(data),
-        "riskmarl": version,
-        "dataset_format": FORMAT_VERSION,
-        "key_version": 1,
-        "collector": PROCEDURE_VERSION,
-    }
-    text = json.dumps(_jsonable(payload), sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
 # ------------------------------------------------------------------ parsing of sweep flags
 def parse_seeds(text: str) -> list[int]:
     """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,2,5"``; ``"3"``; ``"0-2,7"``. Order kept, duplicates dropped."""
