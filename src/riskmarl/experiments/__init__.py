@@ -1,9 +1,12 @@
 """Sweeps (on this machine or on Ray), the paper's reproductions, aggregation, plots and reports.
 
-- :mod:`~riskmarl.experiments.spec`: cells, grids, folder names, dataset cache keys;
+- :mod:`~riskmarl.experiments.spec`: cells (on a UAV scenario, a PettingZoo env or a given
+  dataset), grids, folder names;
+- :mod:`~riskmarl.experiments.keys`: a cell's env as data and the dataset cache keys;
 - :mod:`~riskmarl.experiments.cache`: the content-addressed dataset cache;
-- :mod:`~riskmarl.experiments.cell`: running one cell (skip, resume, failure isolation; the idle
-  cells, the trajectories that figures need and every cell's tail evaluation);
+- :mod:`~riskmarl.experiments.cell`: running one cell (skip, resume, failure isolation);
+- :mod:`~riskmarl.experiments.outputs`: what a cell computes besides training (behaviour and idle
+  evaluations, the trajectories that figures need, the tail evaluation, the final test);
 - :mod:`~riskmarl.experiments.backends`: the local process pool and the Ray backend;
 - :mod:`~riskmarl.experiments.sweep`: the scheduler and the sweep table ``cells.csv``;
 - :mod:`~riskmarl.experiments.aggregate`: means and 95 % bootstrap intervals across seeds;
@@ -11,10 +14,11 @@
   read and summarised over seeds for the report's tail diagnostics;
 - :mod:`~riskmarl.experiments.plots`, :mod:`~riskmarl.experiments.report`: figures and reports;
 - :mod:`~riskmarl.experiments.groups`: the paper's algorithm groups, from the presets;
-- :mod:`~riskmarl.experiments.registry`: the paper's experiments as data (cells + renderer);
+- :mod:`~riskmarl.experiments.registry`: the paper's experiments (and ``mpe``) as data (cells + renderer);
 - :mod:`~riskmarl.experiments.render`: renderers, run folders -> report blocks and artifacts;
 - :mod:`~riskmarl.experiments.writer`: writes figures, tables, the report and its ledger;
-- :mod:`~riskmarl.experiments.reproduce`: the paper's Figs. 4-8 and Table III as commands.
+- :mod:`~riskmarl.experiments.render_mpe`: the report of ``reproduce mpe``;
+- :mod:`~riskmarl.experiments.reproduce`: the paper's Figs. 4-8 and Table III (and ``mpe``) as commands.
 
 Renderers read run folders only through their files (``metrics.csv``, ``summary.json``,
 ``trajectory.npz``, ``tail.json`` / ``tail.npz``) and run no rollout; nothing here imports
