@@ -165,9 +165,9 @@ class CellSpec:
     the cell's env is the dataset's. None: the sweep collects the dataset of ``data``."""
 
     test_episodes: int | None = None
-    """Test episodes of the final policy, from :data:`riskmarl.evaluate.TEST_SEED`, written to
-    ``test.json`` after training (a train cell), or the episodes of a behaviour cell's evaluation.
-    None: no final test (a behaviour cell evaluates on its ``eval_episodes``)."""
+    """Test episodes of a train cell's final policy, from :data:`riskmarl.evaluate.TEST_SEED`,
+    written to ``test.json`` after training (:func:`riskmarl.experiments.outputs.record_test`).
+    None: no final test."""
 
     def __post_init__(self) -> None:
         self.name_keys = tuple(self.name_keys)
