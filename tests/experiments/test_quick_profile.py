@@ -13,7 +13,7 @@ from riskmarl.errors import ConfigError
 from riskmarl.experiments import cache
 from riskmarl.experiments.aggregate import Estimate
 from riskmarl.experiments.registry import EXPERIMENT_DEFS, FULL, QUICK, Setting
-from riskmarl.experiments.render import table3_claims
+from riskmarl.experiments.render_paper import table3_claims
 from riskmarl.experiments.spec import DataParams, dataset_key
 
 

@@ -16,7 +16,8 @@ from riskmarl.experiments import report as rp
 from riskmarl.experiments.paper import PAPER_TABLE3
 from riskmarl.experiments.plots import TrajectoryPanel, trajectories_figure
 from riskmarl.experiments.registry import EXPERIMENT_DEFS, resolve_profile
-from riskmarl.experiments.render import FigureArtifact, Rendered, context, render_table3, render_trajectories
+from riskmarl.experiments.render import FigureArtifact, Rendered, context
+from riskmarl.experiments.render_paper import render_table3, render_trajectories
 from riskmarl.experiments.spec import CellSpec
 from riskmarl.io import atomic_write_json, write_metrics_csv
 from riskmarl.nets import AgentMLP, NetSpec

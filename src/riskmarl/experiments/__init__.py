@@ -15,7 +15,11 @@
 - :mod:`~riskmarl.experiments.plots`, :mod:`~riskmarl.experiments.report`: figures and reports;
 - :mod:`~riskmarl.experiments.groups`: the paper's algorithm groups, from the presets;
 - :mod:`~riskmarl.experiments.registry`: the paper's experiments (and ``mpe``) as data (cells + renderer);
-- :mod:`~riskmarl.experiments.render`: renderers, run folders -> report blocks and artifacts;
+- :mod:`~riskmarl.experiments.render`: run folders -> report blocks and artifacts (what the
+  renderers share, the report); the renderers in :mod:`~riskmarl.experiments.render_paper` (Figs.
+  4-8, Table III), :mod:`~riskmarl.experiments.render_frontier`,
+  :mod:`~riskmarl.experiments.render_ablation`, the tail diagnostics in
+  :mod:`~riskmarl.experiments.render_tail`;
 - :mod:`~riskmarl.experiments.writer`: writes figures, tables, the report and its ledger;
 - :mod:`~riskmarl.experiments.render_mpe`: the report of ``reproduce mpe``;
 - :mod:`~riskmarl.experiments.reproduce`: the paper's Figs. 4-8 and Table III (and ``mpe``) as commands.

@@ -47,10 +47,9 @@ from riskmarl.experiments.render import (
     TextArtifact,
     _at,
     _figure,
-    _setting_title,
     run_dir_of,
-    tail_section,
 )
+from riskmarl.experiments.render_tail import _setting_title, tail_section
 from riskmarl.experiments.tails import STUCK_KEY, read_tail
 from riskmarl.frontier import difference_of_means
 

@@ -45,8 +45,8 @@ from riskmarl.experiments.render import (
     Rendered,
     TextArtifact,
     _figure,
-    tail_section,
 )
+from riskmarl.experiments.render_tail import tail_section
 from riskmarl.frontier import (
     CSV_FILE,
     TABLE_COLUMNS,
