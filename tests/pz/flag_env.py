@@ -50,3 +50,21 @@ class FlagEnv(ParallelEnv):  # type: ignore[misc]
         if done:
             self.agents = []
         return obs, rewards, terms, truncs, infos
+
+
+class RaggedFlagEnv(FlagEnv):
+    """:class:`FlagEnv` whose episodes end at different steps: reset with seed ``s`` it runs
+    ``1 + s % 3`` steps, and agent ``q`` leaves (terminated) after the first step."""
+
+    metadata: dict[str, Any] = {"name": "ragged_flag_v0", "render_modes": []}
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        self.length = 1 + (seed or 0) % 3
+        return super().reset(seed, options)
+
+    def step(self, actions: dict[str, Any]) -> Any:
+        obs, rewards, terms, truncs, infos = super().step(actions)
+        if self.agents and "q" in self.agents:
+            terms["q"] = True
+            self.agents.remove("q")
+        return obs, rewards, terms, truncs, infos

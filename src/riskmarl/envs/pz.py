@@ -42,7 +42,7 @@ import importlib
 import importlib.metadata
 import json
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -455,12 +455,13 @@ class VectorEnv:
         self._shape = (e, i, o)
 
     # ------------------------------------------------------------------ API
-    def reset(self, seed: int) -> PZBatch:
-        """Reset every copy, copy ``e`` with seed ``seed + e``; returns the first observations."""
-        check_seed("seed", seed, self.num_envs)
+    def reset(self, seed: int | Sequence[int] | np.ndarray) -> PZBatch:
+        """Reset every copy, copy ``e`` with seed ``seed + e`` (or ``seed[e]``, given E seeds);
+        returns the first observations."""
+        seeds = self._seeds(seed)
         batch = self._empty()
         for e, env in enumerate(self.envs):
-            obs, infos = env.reset(seed=int(seed) + e)
+            obs, infos = env.reset(seed=seeds[e])
             self._fill(batch, e, env, obs, infos)
         self.done[:] = False
         self.steps[:] = 0
@@ -513,6 +514,16 @@ class VectorEnv:
             _close(env)
 
     # ------------------------------------------------------------------ internals
+    def _seeds(self, seed: int | Sequence[int] | np.ndarray) -> list[int]:
+        if np.ndim(seed) == 0:
+            return [check_seed("seed", seed, self.num_envs) + e for e in range(self.num_envs)]
+        seeds = np.asarray(seed).tolist()
+        if len(seeds) != self.num_envs or np.ndim(seed) != 1:
+            raise RiskmarlError(
+                f"seed: expected an integer or {self.num_envs} integers (one per copy), found shape {np.shape(seed)}"
+            )
+        return [check_seed("seed", s) for s in seeds]
+
     def _empty(self) -> PZBatch:
         e, i, _ = self._shape
         mask = np.zeros((e, i, self.spec.n_actions), dtype=bool)
