@@ -169,10 +169,10 @@ def test_play_draws_the_test_episodes_of_the_rollouts(tiny_run: Path) -> None:
         assert episode.seed == TEST_SEED + k
         np.testing.assert_array_equal(episode.positions, result.positions[:, k])
         np.testing.assert_array_equal(episode.actions, result.actions[:, k])
-        np.testing.assert_array_equal(episode.risk_event, result.risk_event[:, k])
-        np.testing.assert_allclose(episode.test_reward, result.test_reward[:, k])
+        np.testing.assert_array_equal(episode.risk_event, result.records["risk_event"][:, k])
+        np.testing.assert_allclose(episode.test_reward, result.report_rewards[:, k])
         # The AoI the frames show: its mean over devices is the rollout's mean AoI.
-        np.testing.assert_allclose(episode.aoi[1:].mean(axis=1), result.mean_aoi[:, k])
+        np.testing.assert_allclose(episode.aoi[1:].mean(axis=1), result.records["mean_aoi"][:, k])
         assert episode.test_return == pytest.approx(result.episode_returns()[k] / 1000)
 
 

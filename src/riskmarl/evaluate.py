@@ -1,45 +1,59 @@
-"""Batched greedy rollouts on test episodes, and the paper's metrics.
+"""The rollout recorder: batched greedy test episodes on any batch env, and their metrics.
 
-All test episodes run at once in one :class:`~riskmarl.envs.VectorUAVEnv`: one forward pass per
-time step computes every agent's greedy action in every episode. Test episode ``b`` (``b = 0 ..
-episodes - 1``) is reset with the environment seed ``seed + b``; the default ``seed`` is
-:data:`TEST_SEED` = 10^9, far from the small seeds the dataset collector uses, so the test
-episodes (start cells and risk draws) are the same for every policy, every epoch and every run.
+One recorder for every environment (:func:`record_episodes`): the test episodes run at once in one
+:class:`~riskmarl.envs.batch.BatchEnv` (:func:`~riskmarl.envs.batch.make_batch_env`: the UAV
+grid world natively, a PettingZoo env through the adapter), one forward pass per time step computes
+every agent's action in every episode, and every step's arrays are kept (:class:`Rollout`, float64
+records). Test episode ``b`` (``b = 0 .. episodes - 1``) is reset with the environment seed
+``seed + b``; the default ``seed`` is :data:`TEST_SEED` = 10^9, far from the small seeds the
+dataset collector uses, so the test episodes are the same for every policy, every epoch and every
+run. Episodes end when the env says so (the UAV world's all at ``episode_length``; a PettingZoo
+env's at their own steps); the loop stops when every episode has ended.
 
-Metrics (:func:`evaluate_policy`, ``docs/training.md``):
+Metrics (:meth:`Rollout.metrics`, ``docs/training.md``); what differs between envs comes from
+their :class:`~riskmarl.envs.meta.EnvMeta` and their batch env, never from their kind:
 
-* ``return_avg``: the mean over episodes of the episode sum of the paper's test reward
-  ``-(mean AoI) - (lambda sum P + penalties) / I`` (``info["test_reward"]``), divided by 1000 as in
-  the paper's figures and Table III;
+* ``return_avg``: the mean over episodes of the episode sum of the report reward (the UAV world:
+  the paper's test reward ``-(mean AoI) - (lambda sum P + penalties) / I``; elsewhere the team
+  reward), divided by ``meta.return_scale`` (the UAV world: 1000, as in the paper's figures and
+  Table III; elsewhere 1);
 * ``return_cvar``: CVaR_0.15 of those episode returns, the mean of the worst ``ceil(0.15 n)``
-  episodes (15 of 100), divided by 1000;
-* ``violations_pct``: the percentage of test time steps at which at least one UAV is in the risk
-  region;
-* ``mean_aoi`` (the mean AoI over devices), ``sum_aoi`` (M times it), ``sum_power_w`` (the sum of
-  the served devices' transmit powers in watts) and ``sum_power`` (lambda times it), each averaged
-  over all test time steps.
+  episodes (15 of 100), divided by the same scale;
+* ``violations_pct``, only where the env defines violations (``meta.violation_key``; the UAV
+  world: a UAV in the risk region): the percentage of test time steps at which the flag is true for
+  at least one agent; left out of the metrics otherwise;
+* the env's own step metrics (``BatchEnv.step_metrics``), each averaged over all test time steps:
+  the UAV world's ``mean_aoi`` (the mean AoI over devices), ``sum_aoi`` (M times it),
+  ``sum_power_w`` (the sum of the served devices' transmit powers in watts) and ``sum_power``
+  (lambda times it); none for a PettingZoo env.
 
 Memory: a rollout keeps every step of every episode, so ``episodes`` is bounded by
 :func:`max_test_episodes`, what fits in :data:`MAX_ROLLOUT_BYTES` (2 GiB) at
 :func:`episode_bytes` per episode (24 kB for paper-2uav: at most 89,000 episodes, 79,000 with
-recorded positions; the paper evaluates 100).
+recorded positions; the paper evaluates 100), where the episode length is known in advance.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from riskmarl.envs import EnvConfig, make_vector
+from riskmarl.envs.batch import BatchEnv, Seeds, StepMetric, episode_size, make_batch_env
+from riskmarl.envs.config import EnvConfig
+from riskmarl.envs.meta import EnvMeta
+from riskmarl.envs.pz import PZEnvSpec
 from riskmarl.errors import ConfigError
 from riskmarl.nets import AgentMLP, ImplicitQuantileMLP
 from riskmarl.policy import GreedyActor, QPolicy
 from riskmarl.risk import empirical_cvar
 from riskmarl.validation import check_int, check_seed
+
+#: An environment reports and rollouts run on: a UAV scenario or a PettingZoo env spec.
+Env = EnvConfig | PZEnvSpec
 
 #: Environment seed of test episode 0; episode b uses TEST_SEED + b.
 TEST_SEED = 1_000_000_000
@@ -63,7 +77,14 @@ MAX_ROLLOUT_BYTES = 2 * 2**30
 #: Hidden width assumed for an actor given as a plain callable (the published networks' 256).
 DEFAULT_WIDTH = 256
 
-ActFn = Callable[[np.ndarray], np.ndarray]
+#: At most this many steps per test episode (a guard against an environment that never ends).
+MAX_EPISODE_STEPS = 100_000
+#: Steps the records of an env without a known episode length hold at first (they double as needed).
+INITIAL_STEPS = 64
+
+#: ``act(state [E, S]) -> actions [E, I]`` where every agent observes the state (and every action
+#: is allowed), else ``act(obs [E, I, O], mask [E, I, A]) -> actions [E, I]``.
+ActFn = Callable[..., np.ndarray]
 
 
 def memory_text(n_bytes: float) -> str:
@@ -76,27 +97,34 @@ def memory_text(n_bytes: float) -> str:
     raise AssertionError("unreachable")
 
 
-def episode_bytes(env_config: EnvConfig, record_positions: bool = False, width: int = DEFAULT_WIDTH) -> int:
-    """Memory one test episode of :func:`rollout` takes, in bytes (an upper estimate).
+def episode_bytes(env: Env, record_positions: bool = False, width: int = DEFAULT_WIDTH) -> int | None:
+    """Memory one test episode of :func:`rollout` takes, in bytes (an upper estimate); None where
+    the env's episode length is not known in advance (a PettingZoo env: no bound).
 
-    Per step ``T``: six float64 records and, per UAV, two bools and the int64 action (plus, with
-    ``record_positions``, the int64 cell); per episode: the environment's state and a few float32
-    observations, and the actor's activations (float32 ``[I, width]`` twice, the ``[I, A]`` scores).
-    That working set counts three times: the step's temporaries and the allocator's slack (measured
-    peak memory of paper-2uav and paper-3uav rollouts: 1.6 to 2.3 times the working set).
+    Per step ``T``: the two float64 rewards and the env's float64 step metrics, and, per agent,
+    the violation flag, the env's per-agent flags and the int64 action (plus, with
+    ``record_positions``, the int64 cell); per episode: the environment's state
+    (:func:`~riskmarl.envs.batch.episode_size`) and the actor's activations (float32 ``[I, width]``
+    twice, the ``[I, A]`` scores). That working set counts three times: the step's temporaries and
+    the allocator's slack (measured peak memory of paper-2uav and paper-3uav rollouts: 1.6 to 2.3
+    times the working set).
     """
-    t, i, s, m = env_config.episode_length, env_config.n_uavs, env_config.state_dim, env_config.n_devices
-    records = t * (6 * 8 + i * (1 + 1 + 8))
+    size = episode_size(env)
+    if size.steps is None:
+        return None
+    t, i = size.steps, size.n_agents
+    records = t * ((2 + size.float_metrics) * 8 + i * (1 + size.bool_metrics + 8))
     if record_positions:
         records += (t + 1) * i * 2 * 8
-    environment = 3 * i * 2 * 8 + 2 * (m + 1) * 8 + 6 * s * 4 + 16 * 8
-    actor = i * (2 * width + 2 * env_config.n_actions) * 4
-    return records + 3 * (environment + actor)
+    actor = i * (2 * width + 2 * size.n_actions) * 4
+    return records + 3 * (size.env_bytes + actor)
 
 
-def max_test_episodes(env_config: EnvConfig, record_positions: bool = False, width: int = DEFAULT_WIDTH) -> int:
-    """The most test episodes one rollout may run: :data:`MAX_ROLLOUT_BYTES` / :func:`episode_bytes`."""
-    return max(1, MAX_ROLLOUT_BYTES // episode_bytes(env_config, record_positions, width))
+def max_test_episodes(env: Env, record_positions: bool = False, width: int = DEFAULT_WIDTH) -> int | None:
+    """The most test episodes one rollout may run: :data:`MAX_ROLLOUT_BYTES` / :func:`episode_bytes`
+    (None: no bound, the episode length not being known)."""
+    per_episode = episode_bytes(env, record_positions, width)
+    return None if per_episode is None else max(1, MAX_ROLLOUT_BYTES // per_episode)
 
 
 def as_act_fn(policy: ActFn | AgentMLP | ImplicitQuantileMLP | QPolicy) -> ActFn:
@@ -113,24 +141,29 @@ def as_act_fn(policy: ActFn | AgentMLP | ImplicitQuantileMLP | QPolicy) -> ActFn
 
 @dataclass(frozen=True)
 class Rollout:
-    """Per-step records of a batch of test episodes: ``T`` steps, ``E`` episodes, ``I`` UAVs."""
+    """Per-step records of a batch of test episodes on any :class:`~riskmarl.envs.batch.BatchEnv`:
+    ``T`` steps (the longest episode), ``E`` episodes, ``I`` agents. Episode ``e`` ran
+    ``lengths[e]`` steps; its later rows are zeros (no reward, no violation)."""
 
-    env_config: EnvConfig
+    meta: EnvMeta
     seed: int
-    test_reward: np.ndarray  # [T, E] the paper's test reward per step
-    reward: np.ndarray  # [T, E] the training reward (what datasets store)
-    mean_aoi: np.ndarray  # [T, E]
-    sum_power: np.ndarray  # [T, E] lambda * sum of powers
-    sum_power_w: np.ndarray  # [T, E] watts
-    penalty: np.ndarray  # [T, E]
-    in_risk_region: np.ndarray  # [T, E, I] bool
-    risk_event: np.ndarray  # [T, E, I] bool
+    rewards: np.ndarray  # [T, E] float64 the training reward (what datasets store)
+    report_rewards: np.ndarray  # [T, E] float64 what returns sum (UAV: the paper's test reward)
+    lengths: np.ndarray  # [E] int64 steps of each episode
     actions: np.ndarray  # [T, E, I] int64
-    positions: np.ndarray | None  # [T + 1, E, I, 2] int64 (start cell first), if recorded
+    violation: np.ndarray | None  # [T, E, I] bool (meta.violation_key), None without a key
+    records: dict[str, np.ndarray]  # the env's own step metrics, [T, E, ...] (float64 or bool)
+    step_metrics: tuple[StepMetric, ...] = ()
+    positions: np.ndarray | None = None  # [T + 1, E, I, 2] int64 (start cell first), if recorded
 
     @property
     def episodes(self) -> int:
-        return int(self.test_reward.shape[1])
+        return int(self.rewards.shape[1])
+
+    @property
+    def equal_lengths(self) -> bool:
+        """Whether every episode ran all ``T`` steps (the UAV world's always do)."""
+        return bool((self.lengths == self.rewards.shape[0]).all())
 
     def episode_slice(self, start: int, stop: int) -> Rollout:
         """The episodes ``start .. stop - 1`` of the batch, as a rollout of their own. The arrays are
@@ -140,46 +173,76 @@ class Rollout:
         def cut(a: np.ndarray) -> np.ndarray:
             return np.ascontiguousarray(a[:, start:stop])
 
-        return Rollout(
-            env_config=self.env_config,
-            seed=self.seed,
-            test_reward=cut(self.test_reward),
-            reward=cut(self.reward),
-            mean_aoi=cut(self.mean_aoi),
-            sum_power=cut(self.sum_power),
-            sum_power_w=cut(self.sum_power_w),
-            penalty=cut(self.penalty),
-            in_risk_region=cut(self.in_risk_region),
-            risk_event=cut(self.risk_event),
+        return replace(
+            self,
+            rewards=cut(self.rewards),
+            report_rewards=cut(self.report_rewards),
+            lengths=self.lengths[start:stop].copy(),
             actions=cut(self.actions),
+            violation=None if self.violation is None else cut(self.violation),
+            records={k: cut(v) for k, v in self.records.items()},
             positions=None if self.positions is None else cut(self.positions),
         )
 
     def episode_returns(self) -> np.ndarray:
-        """``[E]``: the episode sums of the test reward (raw units, not divided by 1000)."""
-        return self.test_reward.sum(axis=0)
+        """``[E]``: the episode sums of :attr:`report_rewards` (raw units, not divided by the scale)."""
+        return self.report_rewards.sum(axis=0)
+
+    def scaled_returns(self) -> np.ndarray:
+        """``[E]``: the episode returns in report units (divided by ``meta.return_scale``)."""
+        return self.episode_returns() / self.meta.return_scale
+
+    def step_mean(self, values: np.ndarray) -> float:
+        """The mean of ``values [T, E, ...]`` over every test step (the steps each episode ran)."""
+        if self.equal_lengths:
+            return float(values.mean())
+        steps = np.arange(values.shape[0])[:, None] < self.lengths[None, :]  # [T, E]
+        return float(values[steps].mean())
 
     def tail_metrics(self, dataset_worst: float | None = None) -> dict[str, float]:
-        """The tail diagnostics of the episode returns (:func:`tail_metrics`), and, when the cells
-        were recorded, :data:`STUCK_KEY`: the percentage of stuck episodes (:func:`stuck_episodes`)."""
-        out = tail_metrics(self.episode_returns(), dataset_worst)
+        """The tail diagnostics of the episode returns (:func:`tail_metrics`, in report units), and,
+        when the cells were recorded, :data:`STUCK_KEY`: the percentage of stuck episodes
+        (:func:`stuck_episodes`)."""
+        out = tail_metrics(self.episode_returns(), dataset_worst, scale=self.meta.return_scale)
         if self.positions is not None:
             out[STUCK_KEY] = 100.0 * float(stuck_episodes(self.positions).mean())
         return out
 
     def metrics(self) -> dict[str, float]:
-        """The paper's metrics (see the module docstring), as plain floats."""
+        """The metrics of the module docstring, as plain floats: ``return_avg``, ``return_cvar``,
+        ``violations_pct`` where the env defines violations, then the env's own step metrics."""
         returns = self.episode_returns()
-        mean_aoi = float(self.mean_aoi.mean())
-        return {
-            "return_avg": float(returns.mean()) / RETURN_SCALE,
-            "return_cvar": empirical_cvar(returns, CVAR_LEVEL) / RETURN_SCALE,
-            "violations_pct": 100.0 * float(self.in_risk_region.any(axis=2).mean()),
-            "mean_aoi": mean_aoi,
-            "sum_aoi": self.env_config.n_devices * mean_aoi,
-            "sum_power_w": float(self.sum_power_w.mean()),
-            "sum_power": float(self.sum_power.mean()),
+        out = {
+            "return_avg": self.meta.scaled(float(returns.mean())),
+            "return_cvar": self.meta.scaled(empirical_cvar(returns, CVAR_LEVEL)),
         }
+        if self.violation is not None:
+            out["violations_pct"] = 100.0 * self.step_mean(np.asarray(self.violation.any(axis=2)))
+        for metric in self.step_metrics:
+            out[metric.name] = metric.factor * self.step_mean(self.records[metric.source])
+        return out
+
+
+class _Recorder:
+    """Growable per-step records ``[capacity, ...]``: allocated at the first value (float64 for
+    floating values, else the value's dtype), doubled when a step does not fit."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = max(1, int(capacity))
+        self.arrays: dict[str, np.ndarray] = {}
+
+    def put(self, key: str, t: int, value: np.ndarray, dtype: Any = None) -> None:
+        arr = self.arrays.get(key)
+        if arr is None:
+            value = np.asarray(value)
+            kind = dtype or (np.float64 if np.issubdtype(value.dtype, np.floating) else value.dtype)
+            arr = self.arrays[key] = np.zeros((self.capacity, *value.shape), dtype=kind)
+        elif t >= arr.shape[0]:
+            arr = self.arrays[key] = np.concatenate([arr, np.zeros_like(arr)])
+        arr[t] = value
+
+    def take(self, key: str, steps: int) -> np.ndarray:
+        return self.arrays[key][:steps]
 
 
 @contextmanager
@@ -246,16 +309,14 @@ def _width(act: object) -> int:
     return DEFAULT_WIDTH
 
 
-def check_episodes(
-    episodes: Any, env_config: EnvConfig, record_positions: bool = False, width: int = DEFAULT_WIDTH
-) -> int:
+def check_episodes(episodes: Any, env: Env, record_positions: bool = False, width: int = DEFAULT_WIDTH) -> int:
     """``episodes`` must be an integer in ``[1, max_test_episodes(...)]``; returns it as an ``int``."""
     if isinstance(episodes, np.integer):
         episodes = int(episodes)
     check_int("episodes", episodes, 1)
-    high = max_test_episodes(env_config, record_positions, width)
-    if episodes > high:
-        need = episodes * episode_bytes(env_config, record_positions, width)
+    high = max_test_episodes(env, record_positions, width)
+    if high is not None and episodes > high:
+        need = episodes * (episode_bytes(env, record_positions, width) or 0)
         raise ConfigError(
             f"episodes: {episodes} test episodes need about {memory_text(need)} of memory; allowed: an integer "
             f"in [1, {high}] (at most {memory_text(MAX_ROLLOUT_BYTES)} for a rollout)"
@@ -265,124 +326,144 @@ def check_episodes(
 
 def rollout(
     act: ActFn | AgentMLP | ImplicitQuantileMLP | QPolicy,
-    env_config: EnvConfig,
+    env: Env,
     episodes: int = 100,
     seed: int = TEST_SEED,
     record_positions: bool = False,
+    violation_key: str | None = None,
 ) -> Rollout:
     """Run ``episodes`` test episodes greedily, all as one batch; episode b uses the seed ``seed + b``.
 
-    ``act`` maps observations ``[E, S]`` to joint actions ``[E, I]`` (a network or a
+    ``act`` maps what the agents see to joint actions ``[E, I]`` (:data:`ActFn`; a network or a
     :class:`QPolicy` is wrapped in a :class:`GreedyActor`). ``record_positions`` also keeps the
-    UAVs' cells at every step (for trajectory plots such as the paper's Fig. 6). ``episodes`` is
-    checked before anything is built: at most :func:`max_test_episodes` (memory).
+    agents' cells at every step where the env has them (for trajectory plots such as the paper's
+    Fig. 6). ``violation_key``: a PettingZoo env's violation flag (an info key; None: no
+    violations). ``episodes`` is checked before anything is built: at most
+    :func:`max_test_episodes` (memory).
     """
-    episodes = check_episodes(episodes, env_config, record_positions, _width(act))
+    episodes = check_episodes(episodes, env, record_positions, _width(act))
     check_seed("seed", seed, episodes)
-    seeds = int(seed) + np.arange(int(episodes))
-    return _run_episodes(as_act_fn(act), env_config, seeds, int(seed), record_positions)
+    batch_env = make_batch_env(env, episodes, violation_key)
+    try:
+        return record_episodes(batch_env, as_act_fn(act), int(seed), int(seed), record_positions)
+    finally:
+        batch_env.close()
 
 
 def rollout_many(
     acts: Sequence[ActFn | AgentMLP | ImplicitQuantileMLP | QPolicy],
-    env_config: EnvConfig,
+    env: Env,
     episodes: int = 100,
     seed: int = TEST_SEED,
+    violation_key: str | None = None,
 ) -> list[Rollout]:
     """:func:`rollout` of each of R policies on the same ``episodes`` test episodes, all ``R x
-    episodes`` of them stepped as one vector env batch (the stacked runs of a sweep).
+    episodes`` of them stepped as one batch env (the stacked runs of a sweep).
 
-    Policy r plays slots ``r E .. (r + 1) E - 1``, reset with the seeds ``seed + b``: the
-    environment's draws are a function of the episode's seed alone (:mod:`riskmarl.envs.rng`),
-    so each returned :class:`Rollout` equals ``rollout(acts[r], env_config, episodes, seed)``.
-    More policies than the rollout memory limit (:func:`max_test_episodes`) allows in one batch
-    run in several batches.
+    Policy r plays copies ``r E .. (r + 1) E - 1``, reset with the seeds ``seed + b``: an episode
+    is a function of its seed and its actions alone (the UAV world's draws come from the seed,
+    :mod:`riskmarl.envs.rng`), so each returned :class:`Rollout` equals ``rollout(acts[r], env,
+    episodes, seed)``. More policies than the rollout memory limit (:func:`max_test_episodes`)
+    allows in one batch run in several batches.
     """
     if not acts:
         raise ConfigError("acts: expected at least one policy")
-    e = check_episodes(episodes, env_config)
+    e = check_episodes(episodes, env)
     check_seed("seed", seed, e)
     fns = [as_act_fn(a) for a in acts]
-    per_batch = max(1, max_test_episodes(env_config) // e)
+    high = max_test_episodes(env)
+    per_batch = len(fns) if high is None else max(1, high // e)
     out: list[Rollout] = []
     for first in range(0, len(fns), per_batch):
         chunk = fns[first : first + per_batch]
 
-        def act_all(obs: np.ndarray, chunk: list[ActFn] = chunk) -> np.ndarray:
-            return np.concatenate([fn(obs[r * e : (r + 1) * e]) for r, fn in enumerate(chunk)])
+        def act_all(x: np.ndarray, *mask: np.ndarray, chunk: list[ActFn] = chunk) -> np.ndarray:
+            parts = (slice(r * e, (r + 1) * e) for r in range(len(chunk)))
+            return np.concatenate([fn(x[p], *(m[p] for m in mask)) for fn, p in zip(chunk, parts, strict=True)])
 
         seeds = np.tile(int(seed) + np.arange(e), len(chunk))
-        whole = _run_episodes(act_all, env_config, seeds, int(seed), record_positions=False)
+        batch_env = make_batch_env(env, len(seeds), violation_key)
+        try:
+            whole = record_episodes(batch_env, act_all, seeds, int(seed))
+        finally:
+            batch_env.close()
         out += [whole.episode_slice(r * e, (r + 1) * e) for r in range(len(chunk))]
     return out
 
 
-def _run_episodes(
-    act_fn: ActFn, env_config: EnvConfig, seeds: np.ndarray, seed: int, record_positions: bool
+def record_episodes(
+    env: BatchEnv, act: ActFn, seeds: Seeds, seed: int = TEST_SEED, record_positions: bool = False
 ) -> Rollout:
-    """The greedy episodes of ``act_fn``, slot b reset with ``seeds[b]``, as one batch."""
-    e = int(seeds.shape[0])
-    env = make_vector(env_config, num_envs=e, autoreset=False)
-    obs, _ = env.reset(seed=seeds)
-    t_max, i = env_config.episode_length, env_config.n_uavs
-    keys = ("test_reward", "reward", "mean_aoi", "sum_power", "sum_power_w", "penalty")
-    rec = {k: np.zeros((t_max, e)) for k in keys}
-    in_risk = np.zeros((t_max, e, i), dtype=bool)
-    risk_event = np.zeros((t_max, e, i), dtype=bool)
-    actions_rec = np.zeros((t_max, e, i), dtype=np.int64)
-    positions = np.zeros((t_max + 1, e, i, 2), dtype=np.int64) if record_positions else None
-    if positions is not None:
-        positions[0] = env.positions
-    steps = t_max
-    for t in range(t_max):
-        actions = act_fn(obs)  # [E, I]
-        obs, rewards, terminations, truncations, info = env.step(actions)
-        actions_rec[t] = actions
-        rec["reward"][t] = rewards
-        for key in ("test_reward", "mean_aoi", "sum_power", "sum_power_w", "penalty"):
-            rec[key][t] = info[key]
-        in_risk[t] = info["in_risk_region"]
-        risk_event[t] = info["risk_event"]
-        if positions is not None:
-            positions[t + 1] = env.positions
-        done = terminations | truncations  # [E]
-        if done.any():
-            if not done.all():
-                raise RuntimeError("test episodes ended at different steps; the batched rollout assumes equal lengths")
-            steps = t + 1
-            break
-    cut = slice(0, steps)
+    """One episode in every copy of ``env`` (reset with ``seeds``: an integer ``s`` gives copy e
+    ``s + e``), acting with ``act`` until every copy is done, every step recorded (the rollout
+    recorder). ``act`` gets ``state`` where the env's agents share it (``env.shared_obs``), else
+    ``obs``, and the mask where the env gives one (:data:`ActFn`); agents that have left act on
+    zeros (:meth:`~riskmarl.envs.batch.Batch.acting`). ``seed`` is what the rollout reports as its
+    seed. ``record_positions``: also the agents' cells, where the env has them."""
+    e = env.num_envs
+    batch = env.reset(seeds)
+    rec = _Recorder(env.max_steps or INITIAL_STEPS)
+    cells = _Recorder(rec.capacity + 1)
+    start = env.positions() if record_positions else None
+    if start is not None:
+        cells.put("positions", 0, start)
+    lengths = np.zeros(e, dtype=np.int64)
+    t = 0
+    while not env.done.all():
+        if t >= MAX_EPISODE_STEPS:
+            raise ConfigError(
+                f"env: an episode ran {MAX_EPISODE_STEPS} steps without ending; allowed: episodes that end"
+            )
+        now = batch.acting()
+        seen = now.state if env.shared_obs else now.obs
+        mask = now.mask
+        actions = act(seen) if mask is None else act(seen, mask)  # [E, I]
+        running = ~env.done
+        res = env.step(actions)
+        rec.put("actions", t, actions, np.int64)
+        rec.put("rewards", t, res.rewards)
+        rec.put("report_rewards", t, res.report_rewards)
+        for key, value in res.metrics.items():
+            rec.put(key, t, value)
+        if res.violation is not None:
+            rec.put("violation", t, res.violation)
+        cells_now = env.positions() if start is not None else None
+        if cells_now is not None:
+            cells.put("positions", t + 1, cells_now)
+        lengths += running
+        batch = res.batch
+        t += 1
+    taken = {key: rec.take(key, t) for key in rec.arrays}
     return Rollout(
-        env_config=env_config,
-        seed=seed,
-        test_reward=rec["test_reward"][cut],
-        reward=rec["reward"][cut],
-        mean_aoi=rec["mean_aoi"][cut],
-        sum_power=rec["sum_power"][cut],
-        sum_power_w=rec["sum_power_w"][cut],
-        penalty=rec["penalty"][cut],
-        in_risk_region=in_risk[cut],
-        risk_event=risk_event[cut],
-        actions=actions_rec[cut],
-        positions=None if positions is None else positions[: steps + 1],
+        meta=env.meta,
+        seed=int(seed),
+        rewards=taken.pop("rewards"),
+        report_rewards=taken.pop("report_rewards"),
+        lengths=lengths,
+        actions=taken.pop("actions"),
+        violation=taken.pop("violation", None),
+        records=taken,
+        step_metrics=env.step_metrics,
+        positions=None if start is None else cells.take("positions", t + 1),
     )
 
 
 def evaluate_policy(
     act: ActFn | AgentMLP | ImplicitQuantileMLP | QPolicy,
-    env_config: EnvConfig,
+    env: Env,
     episodes: int = 100,
     seed: int = TEST_SEED,
+    violation_key: str | None = None,
 ) -> dict[str, float]:
-    """The paper's test metrics of a greedy policy on ``episodes`` test episodes (seeds ``seed + b``).
-
-    Keys: :data:`METRIC_KEYS` (returns in the paper's units, divided by 1000).
-    """
-    return rollout(act, env_config, episodes=episodes, seed=seed).metrics()
+    """The test metrics (:meth:`Rollout.metrics`) of a greedy policy on ``episodes`` test episodes
+    (seeds ``seed + b``): for the UAV world the keys :data:`METRIC_KEYS`, returns in the paper's
+    units (divided by 1000)."""
+    return rollout(act, env, episodes=episodes, seed=seed, violation_key=violation_key).metrics()
 
 
 __all__ = [
     "CVAR_LEVEL",
+    "MAX_EPISODE_STEPS",
     "MAX_ROLLOUT_BYTES",
     "METRIC_KEYS",
     "RETURN_SCALE",
@@ -390,6 +471,8 @@ __all__ = [
     "TAIL_KEYS",
     "TAIL_LEVELS",
     "TEST_SEED",
+    "ActFn",
+    "Env",
     "GreedyActor",
     "Rollout",
     "as_act_fn",
@@ -398,6 +481,7 @@ __all__ = [
     "evaluate_policy",
     "max_test_episodes",
     "memory_text",
+    "record_episodes",
     "rollout",
     "rollout_many",
     "stuck_episodes",

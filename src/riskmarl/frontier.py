@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from riskmarl import evaluate as ev
+from riskmarl.envs.meta import env_meta
 from riskmarl.errors import ConfigError
 from riskmarl.experiments.aggregate import BOOTSTRAP_SEED, CONFIDENCE, N_RESAMPLES, Estimate, aggregate, estimate_of
 from riskmarl.io import atomic_write_csv
@@ -187,24 +188,19 @@ def evaluate_task(
 ) -> dict[str, Any]:
     """One row of ``frontier.csv``: the run on the measure, ``episodes`` test episodes from ``seed``.
 
-    A PettingZoo env's policy runs on its env (:func:`riskmarl.pz_evaluate.rollout_pz`; returns in
-    the env's units, violations from ``violation_info``, NaN without it); ``violation_info`` is
-    refused for a UAV policy."""
+    The policy runs on its own env (:func:`riskmarl.evaluate.rollout`): returns in the env's report
+    units, violations from ``violation_info`` for a PettingZoo env (refused for a UAV policy,
+    whose violations are the risk region's). A metric the env does not report (a PettingZoo env's
+    AoI and power; violations without a key) is NaN in the row."""
     policy = task.policy
-    metrics: dict[str, float]
-    if policy.env_spec is not None:
-        from riskmarl.pz_evaluate import rollout_pz
-
-        pz = rollout_pz(policy.actor(), policy.env_spec, episodes, seed, violation_info)
-        metrics, tail = pz.metrics(), pz.tail_metrics()
-    else:
-        if violation_info is not None:
-            raise ConfigError("--violation-info: is for policies of PettingZoo envs; a UAV policy's violations "
-                              "are the risk region's")
-        result = ev.rollout(policy, policy.env_config, episodes=episodes, seed=seed)
-        metrics, tail = result.metrics(), result.tail_metrics()
+    if violation_info is not None and env_meta(policy.env).has_violations:
+        raise ConfigError("--violation-info: is for policies of PettingZoo envs; a UAV policy's violations "
+                          "are the risk region's")
+    key: dict[str, Any] = {} if violation_info is None else {"violation_key": violation_info}
+    result = ev.rollout(policy, policy.env, episodes=episodes, seed=seed, **key)
+    metrics, tail = result.metrics(), result.tail_metrics()
     row: dict[str, Any] = {"run": task.run.label, "seed": task.run.seed, "risk": task.measure.spec}
-    row.update({k: float(metrics[k]) for k in FRONTIER_COLUMNS[3:]})
+    row.update({k: float(metrics.get(k, math.nan)) for k in FRONTIER_COLUMNS[3:]})
     row.update(
         {
             "algo": task.run.algo,

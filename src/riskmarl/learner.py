@@ -67,13 +67,12 @@ from riskmarl.baselines import (
 )
 from riskmarl.envs.config import EnvConfig
 from riskmarl.errors import CheckpointError, ConfigError, DatasetError
-from riskmarl.evaluate import TEST_SEED, GreedyActor, evaluate_policy, torch_threads
+from riskmarl.evaluate import METRIC_KEYS, TEST_SEED, GreedyActor, evaluate_policy, torch_threads
 from riskmarl.losses import LossTerms, Mixer, masked_greedy_actions, mix, offline_loss
 from riskmarl.mixers import QMixer
 from riskmarl.nets import ImplicitQuantileMLP, NetSpec, make_net
 from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
 from riskmarl.policy import ObsBox, QPolicy, observation_box, stored_env
-from riskmarl.pz_evaluate import evaluate_pz_policy
 from riskmarl.risk import head_weights, parse_risk, quantile_midpoints
 from riskmarl.runfolder import (
     CHECKPOINT_FORMAT,
@@ -147,7 +146,7 @@ class TrainConfig:
 
     violation_info: str | None = None
     """PettingZoo datasets: the info key whose truth for any agent counts a step as a violation
-    (``violations_pct``, :mod:`riskmarl.pz_evaluate`); None: no violation rate (NaN). Refused on
+    (``violations_pct``, :mod:`riskmarl.evaluate`); None: no violation rate (NaN in metrics.csv). Refused on
     UAV datasets, whose violations are the risk region's."""
 
     def __post_init__(self) -> None:
@@ -807,6 +806,14 @@ def train(
         return run.finish()
 
 
+def metrics_row(metrics: dict[str, float]) -> dict[str, float]:
+    """The test metrics of one epoch as ``metrics.csv`` columns: every key of :data:`METRIC_KEYS`,
+    NaN where the env does not report it (a PettingZoo env: no AoI or power, violations only
+    with a violation key)."""
+    nan = float("nan")
+    return {key: metrics.get(key, nan) for key in METRIC_KEYS} | metrics
+
+
 class RunState:
     """One run of :func:`train` (or one of the stacked runs of :func:`riskmarl.stacked.train_stacked`):
     its folder, dataset, learner, shuffling stream, history and best row.
@@ -881,11 +888,10 @@ class RunState:
         return self.folder.logging(self.config.tensorboard, start=len(self.history))
 
     def evaluate(self, actor: GreedyActor) -> dict[str, float]:
-        """The test metrics of ``actor`` on the run's fixed test episodes."""
+        """The test metrics of ``actor`` on the run's fixed test episodes (:func:`metrics_row`)."""
         config = self.config
-        if self.spec is None:
-            return evaluate_policy(actor, self.dataset.env_config, config.eval_episodes, config.eval_seed)
-        return evaluate_pz_policy(actor, self.spec, config.eval_episodes, config.eval_seed, config.violation_info)
+        metrics = evaluate_policy(actor, self.env, config.eval_episodes, config.eval_seed, config.violation_info)
+        return metrics_row(metrics)
 
     def check_loss(self, losses: dict[str, float]) -> None:
         """Stop on a non-finite epoch loss, warn once on a diverging one (:data:`DIVERGENCE_FACTOR`)."""

@@ -40,8 +40,7 @@ stack; :func:`can_stack` says so.
 :func:`riskmarl.learner.train` writes it (its own ``config.json``, ``metrics.csv``, checkpoints,
 ``policy.pt`` and ``summary.json``), and each resumes from its own ``checkpoints/last.pt``. The
 per-epoch evaluation of the R policies runs their test episodes as one vector env batch of
-``R x eval_episodes`` episodes (:func:`riskmarl.evaluate.rollout_many`; PettingZoo envs: one
-batch per run).
+``R x eval_episodes`` episodes (:func:`riskmarl.evaluate.rollout_many`, on any env).
 """
 
 from __future__ import annotations
@@ -58,7 +57,7 @@ from torch.func import functional_call, vmap
 
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import rollout_many, torch_threads
-from riskmarl.learner import OfflineLearner, RunState, TrainConfig, Transitions, _progress_bar
+from riskmarl.learner import OfflineLearner, RunState, TrainConfig, Transitions, _progress_bar, metrics_row
 from riskmarl.losses import LossTerms
 from riskmarl.risk import head_weights, parse_risk
 
@@ -369,12 +368,9 @@ def _stacked_epoch(stacked: StackedLearner, runs: list[RunState], bar: Any) -> l
             return failed
     t1 = time.perf_counter()
     actors = [run.learner.actor() for run in runs]
-    if runs[0].is_uav:
-        cfg = runs[0].config
-        rollouts = rollout_many(actors, runs[0].dataset.env_config, cfg.eval_episodes, cfg.eval_seed)
-        metrics = [r.metrics() for r in rollouts]
-    else:
-        metrics = [run.evaluate(actor) for run, actor in zip(runs, actors, strict=True)]
+    cfg = runs[0].config
+    rollouts = rollout_many(actors, runs[0].env, cfg.eval_episodes, cfg.eval_seed, cfg.violation_info)
+    metrics = [metrics_row(r.metrics()) for r in rollouts]
     eval_s = (time.perf_counter() - t1) / len(runs)
     for run, loss, metric in zip(runs, losses, metrics, strict=True):
         run.record(loss, metric, train_s, eval_s)

@@ -44,20 +44,20 @@ def test_metrics_against_a_per_step_recount() -> None:
 
     r = rollout(act, env, episodes=40, seed=5, record_positions=True)
     m = r.metrics()
-    returns = r.test_reward.sum(axis=0)
+    returns = r.report_rewards.sum(axis=0)
     assert m["return_avg"] == pytest.approx(returns.mean() / 1000)
     worst = np.sort(returns)[:6]  # ceil(0.15 * 40) = 6
     assert m["return_cvar"] == pytest.approx(worst.mean() / 1000)
     risk = set(env.risk_cells)
     assert r.positions is not None and r.positions.shape == (31, 40, 2, 2)
     in_risk = np.array([[[tuple(c) in risk for c in step_e] for step_e in step] for step in r.positions[1:]])
-    assert np.array_equal(in_risk, r.in_risk_region)
+    assert np.array_equal(in_risk, r.violation)
     assert m["violations_pct"] == pytest.approx(100 * in_risk.any(axis=2).mean())
     assert not any(tuple(c) in risk for c in r.positions[0].reshape(-1, 2))  # starts are outside
     # the test reward is the training reward with the cost divided by I
-    cost = r.sum_power + r.penalty
-    assert np.allclose(r.test_reward, -r.mean_aoi - cost / 2)
-    assert np.allclose(r.reward, -r.mean_aoi - cost)
+    cost = r.records["sum_power"] + r.records["penalty"]
+    assert np.allclose(r.report_rewards, -r.records["mean_aoi"] - cost / 2)
+    assert np.allclose(r.rewards, -r.records["mean_aoi"] - cost)
 
 
 def test_batched_episodes_equal_single_episodes_with_offset_seeds() -> None:
@@ -71,10 +71,10 @@ def test_batched_episodes_equal_single_episodes_with_offset_seeds() -> None:
     batch = rollout(act, env, episodes=6, seed=TEST_SEED)
     for b in range(6):
         single = rollout(act, env, episodes=1, seed=TEST_SEED + b)
-        assert np.array_equal(single.test_reward[:, 0], batch.test_reward[:, b])
-        assert np.array_equal(single.risk_event[:, 0], batch.risk_event[:, b])
+        assert np.array_equal(single.report_rewards[:, 0], batch.report_rewards[:, b])
+        assert np.array_equal(single.records["risk_event"][:, 0], batch.records["risk_event"][:, b])
     assert batch.metrics()["violations_pct"] > 0
-    assert batch.risk_event.any()
+    assert batch.records["risk_event"].any()
 
 
 def _random_net(n_quantiles: int, seed: int) -> AgentMLP:

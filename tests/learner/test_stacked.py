@@ -209,7 +209,7 @@ def test_rollout_many_equals_one_rollout_per_policy() -> None:
         alone = rollout(actor, env, episodes=100, seed=50)
         assert got.metrics() == alone.metrics()
         assert np.array_equal(got.actions, alone.actions)
-        assert np.array_equal(got.test_reward, alone.test_reward)
+        assert np.array_equal(got.report_rewards, alone.report_rewards)
 
 
 def test_device_names_and_the_cpu_fallback(tmp_path: Path, tiny_dataset: Any) -> None:

@@ -12,7 +12,7 @@ import pytest
 from cli_helpers import error_line
 from riskmarl.cli import main
 from riskmarl.envs.pz import spec_from_cli
-from riskmarl.pz_evaluate import rollout_pz
+from riskmarl.evaluate import rollout
 
 SPREAD_KWARGS = '{"N": 2, "continuous_actions": false, "max_cycles": 5}'
 SPREAD = ["--env", "mpe2.simple_spread_v4:parallel_env", "--env-kwargs", SPREAD_KWARGS]
@@ -53,15 +53,18 @@ def test_violation_info_counts_steps_where_some_agent_flags(
     def const(a: int, b: int):  # type: ignore[no-untyped-def]
         return lambda obs, mask: np.tile([a, b], (obs.shape[0], 1))
 
-    always = rollout_pz(const(2, 0), spec, 3, seed=0, violation_info="unsafe")
+    always = rollout(const(2, 0), spec, 3, seed=0, violation_key="unsafe")
     assert always.metrics()["violations_pct"] == 100.0
-    assert always.returns.tolist() == [-8.0, -8.0, -8.0]  # 4 steps of -2 (team reward: the sum)
-    never = rollout_pz(const(0, 0), spec, 3, 0, "unsafe")
+    assert always.episode_returns().tolist() == [-8.0, -8.0, -8.0]  # 4 steps of -2 (team reward: the sum)
+    never = rollout(const(0, 0), spec, 3, 0, violation_key="unsafe")
     assert never.metrics()["violations_pct"] == 0.0
     # unsafe every other step (t = 0, 2 of 4): 50 %
-    half = rollout_pz(lambda obs, mask: np.where(obs[:, :1, 0] % 2 == 0, 2, 0).repeat(2, 1), spec, 2, 0, "unsafe")
+    def every_other(obs, mask):  # type: ignore[no-untyped-def]
+        return np.where(obs[:, :1, 0] % 2 == 0, 2, 0).repeat(2, 1)
+
+    half = rollout(every_other, spec, 2, 0, violation_key="unsafe")
     assert half.metrics()["violations_pct"] == 50.0
-    assert np.isnan(rollout_pz(const(0, 0), spec, 2, 0).metrics()["violations_pct"])
+    assert "violations_pct" not in rollout(const(0, 0), spec, 2, 0).metrics()  # no key: left out, not NaN
     # through the CLI: train with --violation-info, then evaluate with it
     data, run = tmp_path / "f.h5", tmp_path / "run"
     collect = ["collect", "--env", "flag_env:FlagEnv", "--behaviour", "random", "--episodes", "8", "--fraction", "1"]

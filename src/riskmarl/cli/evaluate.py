@@ -13,10 +13,11 @@ from riskmarl.cli.common import override_report, print_overrides
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.data.dataset import printable
 from riskmarl.envs import EnvConfig, get_preset
+from riskmarl.envs.batch import episode_size
+from riskmarl.envs.meta import env_meta
 from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.evaluate import (
     MAX_ROLLOUT_BYTES,
-    METRIC_KEYS,
     TAIL_LEVELS,
     TEST_SEED,
     max_test_episodes,
@@ -192,18 +193,17 @@ def head_text(policy: QPolicy) -> str:
     return f"fixed ({n} quantiles {tail})"
 
 
-def run(args: argparse.Namespace) -> int:
-    policy, source = resolve_policy(args.path)
-    own_risk = policy.risk
-    policy = policy_on_risk(policy, args.risk)
-    overrides: dict[str, Any] = overrides_from_args(args, EnvConfig)
+def policy_env(policy: QPolicy, overrides: dict[str, Any]) -> EnvConfig | PZEnvSpec:
+    """The env ``evaluate`` runs the policy in: its own, with the scenario ``overrides`` (fields of
+    :class:`EnvConfig`, for a UAV policy only) applied and checked against the network's shape."""
+    if not overrides:
+        return policy.env
     if policy.env_spec is not None:
-        return _run_pettingzoo(args, policy, source, own_risk, overrides)
-    if args.violation_info is not None:
+        flags = ", ".join("--" + k.replace("_", "-") for k in overrides)
         raise ConfigError(
-            "--violation-info: is for policies of PettingZoo envs; a UAV policy's violations are the risk region's"
+            f"{flags}: UAV scenario flags; this policy acts in the PettingZoo env {policy.env_spec.ref.text()}"
         )
-    env = policy.env_config.replace(**overrides) if overrides else policy.env_config
+    env = policy.env_config.replace(**overrides)
     if (
         env.n_uavs != policy.net.spec.n_agents
         or env.state_dim != policy.net.spec.in_dim
@@ -214,26 +214,56 @@ def run(args: argparse.Namespace) -> int:
             f"{env.n_actions} actions; the policy needs {policy.net.spec.n_agents}, {policy.net.spec.in_dim}, "
             f"{policy.net.spec.n_actions}"
         )
+    return env
+
+
+#: How the text report names each metric (other keys are shown by name).
+LABELS = {
+    "violations_pct": "violations (% of steps)",
+    "mean_aoi": "mean AoI (steps)",
+    "sum_aoi": "sum AoI (steps)",
+    "sum_power_w": "sum power (W)",
+    "sum_power": "lambda x sum power",
+}
+
+
+def run(args: argparse.Namespace) -> int:
+    policy, source = resolve_policy(args.path)
+    own_risk = policy.risk
+    policy = policy_on_risk(policy, args.risk)
+    overrides: dict[str, Any] = overrides_from_args(args, EnvConfig)
+    env = policy_env(policy, overrides)
+    if args.violation_info is not None and env_meta(env).has_violations:
+        raise ConfigError(
+            "--violation-info: is for policies of PettingZoo envs; a UAV policy's violations are the risk region's"
+        )
+    meta = env_meta(env, args.violation_info)
     target = rollout_target(args.save_rollout) if args.save_rollout else None
-    dataset, worst = dataset_worst(args.dataset, source)
-    changed = override_report(overrides, policy.env_config, "policy")
+    if target is not None and not episode_size(env).positions:
+        raise ConfigError(f"--save-rollout: records the agents' cells; {meta.name} has none")
+    dataset, worst = dataset_worst(args.dataset, source, policy.env_spec)
+    changed = override_report(overrides, policy.env, "policy")
     print_overrides("evaluating", changed, "policy", "policy's scenario")
-    result = rollout(policy, env, episodes=args.episodes, seed=args.seed, record_positions=target is not None)
+    result = rollout(
+        policy, env, episodes=args.episodes, seed=args.seed, record_positions=target is not None,
+        violation_key=args.violation_info,
+    )
     metrics = result.metrics()
     tail = result.tail_metrics(worst)
     if target is not None:
-        assert result.positions is not None
+        assert result.positions is not None and result.violation is not None and meta.violation_key is not None
         with atomic_path(target) as tmp, open(tmp, "wb") as fh:  # a file object: numpy adds no suffix
-            np.savez_compressed(
-                fh,
-                episode_returns=result.episode_returns(),
-                positions=result.positions,
-                actions=result.actions,
-                in_risk_region=result.in_risk_region,
-                eval_seed=np.int64(args.seed),
-            )
+            arrays: dict[str, Any] = {
+                "episode_returns": result.episode_returns(),
+                "positions": result.positions,
+                "actions": result.actions,
+                meta.violation_key: result.violation,
+                "eval_seed": np.int64(args.seed),
+            }
+            np.savez_compressed(fh, **arrays)
     info: dict[str, Any] = {
         "policy": str(source),
+        "env": meta.name,
         "episodes": args.episodes,
         "eval_seed": args.seed,
         "train_seed": policy.meta.get("seed"),
@@ -241,6 +271,7 @@ def run(args: argparse.Namespace) -> int:
         "head": policy.head,
         "policy_risk": own_risk,
         "overrides": changed,
+        "violation_info": args.violation_info,
     }
     _add_meta(info, policy)
     if target is not None:
@@ -257,78 +288,22 @@ def run(args: argparse.Namespace) -> int:
     }
     details = ", ".join(f"{printable(k)} {printable(v)}" for k, v in shown.items())
     print(f"policy: {source} ({details or 'no metadata'})")
+    print(f"env: {meta.name}, {meta.n_agents} agents")
     own = "its own measure" if policy.risk == own_risk else f"its own: {own_risk}"
     print(f"risk: {policy.risk} ({own}); head: {head_text(policy)}")
     print(
         f"{args.episodes} test episodes, eval_seed {args.seed} (environment seeds {args.seed} .. "
         f"{args.seed + args.episodes - 1})"
     )
-    labels = {
-        "return_avg": "average return / 1000",
-        "return_cvar": "CVaR_0.15 of the return / 1000",
-        "violations_pct": "violations (% of steps)",
-        "mean_aoi": "mean AoI (steps)",
-        "sum_aoi": "sum AoI (steps)",
-        "sum_power_w": "sum power (W)",
-        "sum_power": "lambda x sum power",
-    }
-    for key in METRIC_KEYS:
-        print(f"  {labels[key]:<32} {metrics[key]:.6g}")
-    _print_tail(tail, worst, args.episodes, " / 1000")
+    labels = {"return_avg": meta.return_label("average return"),
+              "return_cvar": meta.return_label("CVaR_0.15 of the return"), **LABELS}
+    for key, value in metrics.items():
+        print(f"  {labels.get(key, key):<32} {value:.6g}")
+    if not meta.has_violations:
+        print(f"  {LABELS['violations_pct']:<32} n/a (no --violation-info)")
+    _print_tail(tail, worst, args.episodes, f" {meta.return_unit}" if meta.return_unit else "")
     if target is not None:
         print(f"rollout saved to {target}")
-    return 0
-
-
-def _run_pettingzoo(
-    args: argparse.Namespace, policy: QPolicy, source: Path, own_risk: str, overrides: dict[str, Any]
-) -> int:
-    """``evaluate`` for a policy of a PettingZoo env (:mod:`riskmarl.pz_evaluate`): returns in the
-    env's own units, ``--violation-info KEY`` for a violation rate."""
-    from riskmarl.pz_evaluate import rollout_pz
-
-    spec = policy.env_spec
-    assert spec is not None
-    if overrides:
-        flags = ", ".join("--" + k.replace("_", "-") for k in overrides)
-        raise ConfigError(f"{flags}: UAV scenario flags; this policy acts in the PettingZoo env {spec.ref.text()}")
-    if args.save_rollout:
-        raise ConfigError("--save-rollout: records UAV trajectories; not available for a PettingZoo env's policy")
-    dataset, worst = dataset_worst(args.dataset, source, spec)
-    result = rollout_pz(policy.actor(), spec, args.episodes, args.seed, args.violation_info)
-    metrics, tail = result.metrics(), result.tail_metrics(worst)
-    info: dict[str, Any] = {
-        "policy": str(source),
-        "env": spec.ref.text(),
-        "episodes": args.episodes,
-        "eval_seed": args.seed,
-        "train_seed": policy.meta.get("seed"),
-        "risk": policy.risk,
-        "head": policy.head,
-        "policy_risk": own_risk,
-        "violation_info": args.violation_info,
-    }
-    _add_meta(info, policy)
-    if dataset is not None:
-        info["dataset"], info["dataset_worst"] = str(dataset), worst
-    pz_keys = ("return_avg", "return_cvar", "violations_pct")
-    if args.json:
-        print(json.dumps({**info, **{k: metrics[k] for k in pz_keys}, **tail}, indent=2, default=str))
-        return 0
-    print(f"policy: {source} (env {spec.ref.text()}, {spec.n_agents} agents)")
-    own = "its own measure" if policy.risk == own_risk else f"its own: {own_risk}"
-    print(f"risk: {policy.risk} ({own}); head: {head_text(policy)}")
-    last = args.seed + args.episodes - 1
-    print(f"{args.episodes} test episodes, eval_seed {args.seed} (env seeds {args.seed} .. {last})")
-    violations = (
-        "n/a (no --violation-info)"
-        if args.violation_info is None
-        else f"{metrics['violations_pct']:.6g} (steps with infos[agent][{args.violation_info!r}] true)"
-    )
-    print(f"  {'average return':<32} {metrics['return_avg']:.6g}")
-    print(f"  {'CVaR_0.15 of the return':<32} {metrics['return_cvar']:.6g}")
-    print(f"  {'violations (% of steps)':<32} {violations}")
-    _print_tail(tail, worst, args.episodes, "")
     return 0
 
 

@@ -277,7 +277,8 @@ def make_batch_env(env: EnvConfig | PZEnvSpec, num_envs: int = 1, violation_key:
 class EpisodeSize:
     """What one episode of an env holds, for memory bounds before anything is built: ``steps``
     (None: not known in advance), the agents, actions, state entries, the float and the per-agent
-    bool step metrics, and ``env_bytes``, the env's own working state per copy (0: not known)."""
+    bool step metrics, ``env_bytes``, the env's own working state per copy (0: not known), and
+    ``positions``, whether :meth:`BatchEnv.positions` gives the agents' cells."""
 
     steps: int | None
     n_agents: int
@@ -286,6 +287,7 @@ class EpisodeSize:
     float_metrics: int
     bool_metrics: int
     env_bytes: int
+    positions: bool = False
 
 
 def episode_size(env: EnvConfig | PZEnvSpec) -> EpisodeSize:
@@ -297,7 +299,7 @@ def episode_size(env: EnvConfig | PZEnvSpec) -> EpisodeSize:
     if isinstance(env, EnvConfig):
         i, s, m = env.n_uavs, env.state_dim, env.n_devices
         env_bytes = 3 * i * 2 * 8 + 2 * (m + 1) * 8 + 6 * s * 4 + 16 * 8
-        return EpisodeSize(env.episode_length, i, env.n_actions, s, 4, 1, env_bytes)
+        return EpisodeSize(env.episode_length, i, env.n_actions, s, 4, 1, env_bytes, positions=True)
     if isinstance(env, PZEnvSpec):
         return EpisodeSize(None, env.n_agents, env.n_actions, env.state_dim, 0, 0, 0)
     raise ConfigError(f"env: {type(env).__name__} is not a UAV scenario or a PettingZoo env spec")

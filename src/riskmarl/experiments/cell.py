@@ -248,12 +248,12 @@ def record_trajectory(cell: CellSpec, run_dir: Path) -> None:
 
     policy = load_policy(run_dir / POLICY_FILE)
     traj = rollout(policy, cell.env_config(), episodes=1, seed=TEST_SEED, record_positions=True)
-    assert traj.positions is not None
+    assert traj.positions is not None and traj.violation is not None
     with atomic_path(run_dir / TRAJECTORY_FILE) as tmp, open(tmp, "wb") as handle:
         np.savez(
             handle,
             positions=traj.positions[:, 0],
-            in_risk_region=traj.in_risk_region[:, 0],
+            in_risk_region=traj.violation[:, 0],
             actions=traj.actions[:, 0],
             seed=np.int64(TEST_SEED),
         )

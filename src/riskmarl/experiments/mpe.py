@@ -126,9 +126,9 @@ def _datasets(root: Path, profile: MpeProfile, progress: bool) -> tuple[Path, Pa
 
 def _train_one(algo: str, seed: int, dataset: str, run_dir: str, profile: MpeProfile) -> dict[str, Any]:
     """One run (resumed when its folder holds one) and its final policy's test metrics."""
+    from riskmarl.evaluate import rollout
     from riskmarl.learner import train, train_config
     from riskmarl.policy import load_policy
-    from riskmarl.pz_evaluate import rollout_pz
 
     run = Path(run_dir)
     test_file = run / "test.json"
@@ -142,7 +142,7 @@ def _train_one(algo: str, seed: int, dataset: str, run_dir: str, profile: MpePro
     summary = train(config, run, resume=True, progress=False)
     policy = load_policy(run / "policy.pt")
     assert policy.env_spec is not None
-    result = rollout_pz(policy.actor(), policy.env_spec, profile.test_episodes, TEST_SEED)
+    result = rollout(policy.actor(), policy.env_spec, profile.test_episodes, TEST_SEED)
     metrics = result.metrics()
     row = {
         "algo": algo,
@@ -162,7 +162,7 @@ def _behaviour_rows(policy_file: Path, profile: MpeProfile) -> list[dict[str, An
     one row per exploration seed."""
     from riskmarl.data.pz_collect import load_pz_policy
     from riskmarl.envs.pz import masked_random_actions
-    from riskmarl.pz_evaluate import rollout_pz
+    from riskmarl.evaluate import rollout
 
     spec = _spec()
     greedy = load_pz_policy(policy_file, spec)
@@ -174,7 +174,7 @@ def _behaviour_rows(policy_file: Path, profile: MpeProfile) -> list[dict[str, An
             explore = rng.random(mask.shape[:2]) < profile.medium_epsilon  # each agent on its own draw
             return np.where(explore, masked_random_actions(mask, rng), greedy(obs, mask))
 
-        metrics = rollout_pz(act, spec, profile.test_episodes, TEST_SEED).metrics()
+        metrics = rollout(act, spec, profile.test_episodes, TEST_SEED).metrics()
         row = {"algo": BEHAVIOUR_ROW, "seed": seed}
         rows.append(row | {k: metrics[k] for k in ("return_avg", "return_cvar")})
     return rows
