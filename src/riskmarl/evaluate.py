@@ -35,17 +35,18 @@ recorded positions; the paper evaluates 100), where the episode length is known 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 
-from riskmarl.envs.batch import BatchEnv, Seeds, StepMetric, episode_size, make_batch_env
+from riskmarl.envs import record
+from riskmarl.envs.batch import BatchEnv, Seeds, episode_size, make_batch_env
 from riskmarl.envs.config import EnvConfig
-from riskmarl.envs.meta import EnvMeta
 from riskmarl.envs.pz import PZEnvSpec
+from riskmarl.envs.record import MAX_EPISODE_STEPS, ActFn, Recording
 from riskmarl.errors import ConfigError
 from riskmarl.nets import AgentMLP, ImplicitQuantileMLP
 from riskmarl.policy import GreedyActor, QPolicy
@@ -77,14 +78,6 @@ MAX_ROLLOUT_BYTES = 2 * 2**30
 #: Hidden width assumed for an actor given as a plain callable (the published networks' 256).
 DEFAULT_WIDTH = 256
 
-#: At most this many steps per test episode (a guard against an environment that never ends).
-MAX_EPISODE_STEPS = 100_000
-#: Steps the records of an env without a known episode length hold at first (they double as needed).
-INITIAL_STEPS = 64
-
-#: ``act(state [E, S]) -> actions [E, I]`` where every agent observes the state (and every action
-#: is allowed), else ``act(obs [E, I, O], mask [E, I, A]) -> actions [E, I]``.
-ActFn = Callable[..., np.ndarray]
 
 
 def memory_text(n_bytes: float) -> str:
@@ -140,64 +133,10 @@ def as_act_fn(policy: ActFn | AgentMLP | ImplicitQuantileMLP | QPolicy) -> ActFn
 
 
 @dataclass(frozen=True)
-class Rollout:
-    """Per-step records of a batch of test episodes on any :class:`~riskmarl.envs.batch.BatchEnv`:
-    ``T`` steps (the longest episode), ``E`` episodes, ``I`` agents. Episode ``e`` ran
-    ``lengths[e]`` steps; its later rows are zeros (no reward, no violation)."""
-
-    meta: EnvMeta
-    seed: int
-    rewards: np.ndarray  # [T, E] float64 the training reward (what datasets store)
-    report_rewards: np.ndarray  # [T, E] float64 what returns sum (UAV: the paper's test reward)
-    lengths: np.ndarray  # [E] int64 steps of each episode
-    actions: np.ndarray  # [T, E, I] int64
-    violation: np.ndarray | None  # [T, E, I] bool (meta.violation_key), None without a key
-    records: dict[str, np.ndarray]  # the env's own step metrics, [T, E, ...] (float64 or bool)
-    step_metrics: tuple[StepMetric, ...] = ()
-    positions: np.ndarray | None = None  # [T + 1, E, I, 2] int64 (start cell first), if recorded
-
-    @property
-    def episodes(self) -> int:
-        return int(self.rewards.shape[1])
-
-    @property
-    def equal_lengths(self) -> bool:
-        """Whether every episode ran all ``T`` steps (the UAV world's always do)."""
-        return bool((self.lengths == self.rewards.shape[0]).all())
-
-    def episode_slice(self, start: int, stop: int) -> Rollout:
-        """The episodes ``start .. stop - 1`` of the batch, as a rollout of their own. The arrays are
-        contiguous copies: numpy's sums then run in the order they run on a rollout of those
-        episodes alone (a strided view can sum in another order, and differ in the last digit)."""
-
-        def cut(a: np.ndarray) -> np.ndarray:
-            return np.ascontiguousarray(a[:, start:stop])
-
-        return replace(
-            self,
-            rewards=cut(self.rewards),
-            report_rewards=cut(self.report_rewards),
-            lengths=self.lengths[start:stop].copy(),
-            actions=cut(self.actions),
-            violation=None if self.violation is None else cut(self.violation),
-            records={k: cut(v) for k, v in self.records.items()},
-            positions=None if self.positions is None else cut(self.positions),
-        )
-
-    def episode_returns(self) -> np.ndarray:
-        """``[E]``: the episode sums of :attr:`report_rewards` (raw units, not divided by the scale)."""
-        return self.report_rewards.sum(axis=0)
-
-    def scaled_returns(self) -> np.ndarray:
-        """``[E]``: the episode returns in report units (divided by ``meta.return_scale``)."""
-        return self.episode_returns() / self.meta.return_scale
-
-    def step_mean(self, values: np.ndarray) -> float:
-        """The mean of ``values [T, E, ...]`` over every test step (the steps each episode ran)."""
-        if self.equal_lengths:
-            return float(values.mean())
-        steps = np.arange(values.shape[0])[:, None] < self.lengths[None, :]  # [T, E]
-        return float(values[steps].mean())
+class Rollout(Recording):
+    """Per-step records of a batch of test episodes (:class:`~riskmarl.envs.record.Recording`:
+    ``rewards``, ``report_rewards`` [T, E], ``lengths`` [E], ``actions``, ``violation`` [T, E, I],
+    the env's ``records``, ``positions``) and their metrics (the module docstring)."""
 
     def tail_metrics(self, dataset_worst: float | None = None) -> dict[str, float]:
         """The tail diagnostics of the episode returns (:func:`tail_metrics`, in report units), and,
@@ -221,28 +160,6 @@ class Rollout:
         for metric in self.step_metrics:
             out[metric.name] = metric.factor * self.step_mean(self.records[metric.source])
         return out
-
-
-class _Recorder:
-    """Growable per-step records ``[capacity, ...]``: allocated at the first value (float64 for
-    floating values, else the value's dtype), doubled when a step does not fit."""
-
-    def __init__(self, capacity: int) -> None:
-        self.capacity = max(1, int(capacity))
-        self.arrays: dict[str, np.ndarray] = {}
-
-    def put(self, key: str, t: int, value: np.ndarray, dtype: Any = None) -> None:
-        arr = self.arrays.get(key)
-        if arr is None:
-            value = np.asarray(value)
-            kind = dtype or (np.float64 if np.issubdtype(value.dtype, np.floating) else value.dtype)
-            arr = self.arrays[key] = np.zeros((self.capacity, *value.shape), dtype=kind)
-        elif t >= arr.shape[0]:
-            arr = self.arrays[key] = np.concatenate([arr, np.zeros_like(arr)])
-        arr[t] = value
-
-    def take(self, key: str, steps: int) -> np.ndarray:
-        return self.arrays[key][:steps]
 
 
 @contextmanager
@@ -394,58 +311,9 @@ def rollout_many(
 def record_episodes(
     env: BatchEnv, act: ActFn, seeds: Seeds, seed: int = TEST_SEED, record_positions: bool = False
 ) -> Rollout:
-    """One episode in every copy of ``env`` (reset with ``seeds``: an integer ``s`` gives copy e
-    ``s + e``), acting with ``act`` until every copy is done, every step recorded (the rollout
-    recorder). ``act`` gets ``state`` where the env's agents share it (``env.shared_obs``), else
-    ``obs``, and the mask where the env gives one (:data:`ActFn`); agents that have left act on
-    zeros (:meth:`~riskmarl.envs.batch.Batch.acting`). ``seed`` is what the rollout reports as its
-    seed. ``record_positions``: also the agents' cells, where the env has them."""
-    e = env.num_envs
-    batch = env.reset(seeds)
-    rec = _Recorder(env.max_steps or INITIAL_STEPS)
-    cells = _Recorder(rec.capacity + 1)
-    start = env.positions() if record_positions else None
-    if start is not None:
-        cells.put("positions", 0, start)
-    lengths = np.zeros(e, dtype=np.int64)
-    t = 0
-    while not env.done.all():
-        if t >= MAX_EPISODE_STEPS:
-            raise ConfigError(
-                f"env: an episode ran {MAX_EPISODE_STEPS} steps without ending; allowed: episodes that end"
-            )
-        now = batch.acting()
-        seen = now.state if env.shared_obs else now.obs
-        mask = now.mask
-        actions = act(seen) if mask is None else act(seen, mask)  # [E, I]
-        running = ~env.done
-        res = env.step(actions)
-        rec.put("actions", t, actions, np.int64)
-        rec.put("rewards", t, res.rewards)
-        rec.put("report_rewards", t, res.report_rewards)
-        for key, value in res.metrics.items():
-            rec.put(key, t, value)
-        if res.violation is not None:
-            rec.put("violation", t, res.violation)
-        cells_now = env.positions() if start is not None else None
-        if cells_now is not None:
-            cells.put("positions", t + 1, cells_now)
-        lengths += running
-        batch = res.batch
-        t += 1
-    taken = {key: rec.take(key, t) for key in rec.arrays}
-    return Rollout(
-        meta=env.meta,
-        seed=int(seed),
-        rewards=taken.pop("rewards"),
-        report_rewards=taken.pop("report_rewards"),
-        lengths=lengths,
-        actions=taken.pop("actions"),
-        violation=taken.pop("violation", None),
-        records=taken,
-        step_metrics=env.step_metrics,
-        positions=None if start is None else cells.take("positions", t + 1),
-    )
+    """:func:`riskmarl.envs.record.record_episodes` of ``act`` on ``env``, as a :class:`Rollout`."""
+    recording = record.record_episodes(env, act, seeds, seed, record_positions)
+    return Rollout(**{f.name: getattr(recording, f.name) for f in fields(recording)})
 
 
 def evaluate_policy(

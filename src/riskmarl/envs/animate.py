@@ -49,9 +49,10 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch, Polygon, Rectangle
 
+from riskmarl.envs.batch import UAVBatchEnv
 from riskmarl.envs.config import N_DIRECTIONS, EnvConfig
+from riskmarl.envs.record import MAX_EPISODE_STEPS, record_episodes
 from riskmarl.envs.render import UAV_COLOURS
-from riskmarl.envs.uav import VectorUAVEnv
 from riskmarl.errors import ConfigError, RiskmarlError
 from riskmarl.io import atomic_path, temporary_dir
 from riskmarl.validation import check_int, check_seed
@@ -152,9 +153,11 @@ class Episode:
 
 
 def play_bytes(config: EnvConfig, episodes: int) -> int:
-    """Memory of :func:`play`'s records for ``episodes`` episodes, in bytes."""
+    """Memory of :func:`play`'s records for ``episodes`` episodes, in bytes: per step the int64
+    cells and the float32 state (the start too), the int64 actions, two flags per UAV and six
+    float64 records (the rewards and the env's step metrics, :func:`~riskmarl.envs.record.record_episodes`)."""
     t, i, m = config.episode_length, config.n_uavs, config.n_devices
-    return episodes * (t + 1) * (i * 2 * 8 + m * 8 + i * 8 + 2 * i + 8)
+    return episodes * ((t + 1) * (i * 2 * 8 + (2 * i + m) * 4) + t * (i * 8 + 2 * i + 6 * 8))
 
 
 def _check_episodes(config: EnvConfig, episodes: Any) -> int:
@@ -172,37 +175,28 @@ def _check_episodes(config: EnvConfig, episodes: Any) -> int:
 
 
 def _run(config: EnvConfig, episodes: int, seed: int, choose: Callable[[int, np.ndarray], np.ndarray]) -> list[Episode]:
-    """Step ``episodes`` episodes (seeds ``seed + k``) with ``choose(t, obs [K, S]) -> actions [K, I]``."""
-    env = VectorUAVEnv(config, num_envs=episodes, autoreset=False)
-    obs, _ = env.reset(seed=seed)
-    t_max, i = config.episode_length, config.n_uavs
-    positions = np.zeros((t_max + 1, episodes, i, 2), dtype=np.int64)
-    aoi = np.zeros((t_max + 1, episodes, config.n_devices), dtype=np.int64)
-    actions = np.zeros((t_max, episodes, i), dtype=np.int64)
-    risk_event = np.zeros((t_max, episodes, i), dtype=bool)
-    in_risk = np.zeros((t_max, episodes, i), dtype=bool)
-    reward = np.zeros((t_max, episodes))
-    positions[0], aoi[0] = env.positions, obs[:, 2 * i :]
-    steps = t_max
-    for t in range(t_max):
-        act = np.asarray(choose(t, obs))
-        obs, _, terminations, truncations, info = env.step(act)
-        actions[t], risk_event[t], in_risk[t] = act, info["risk_event"], info["in_risk_region"]
-        reward[t] = info["test_reward"]
-        positions[t + 1], aoi[t + 1] = env.positions, obs[:, 2 * i :]
-        if np.any(terminations | truncations):  # every episode of a scenario has the same length
-            steps = t + 1
-            break
+    """Step ``episodes`` episodes (seeds ``seed + k``) with ``choose(t, obs [K, S]) -> actions [K, I]``,
+    recorded by the rollout recorder (:func:`riskmarl.envs.record.record_episodes`, the cells and
+    the states kept; the AoI are the state's last M entries)."""
+    steps = iter(range(MAX_EPISODE_STEPS))
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return np.asarray(choose(next(steps), obs))
+
+    env = UAVBatchEnv(config, episodes)
+    rec = record_episodes(env, act, seed, seed, record_positions=True, record_states=True)
+    assert rec.positions is not None and rec.states is not None and rec.violation is not None
+    aoi = rec.states[..., 2 * config.n_uavs :].astype(np.int64)  # [T + 1, K, M]
     return [
         Episode(
             config,
             seed + k,
-            positions[: steps + 1, k],
-            aoi[: steps + 1, k],
-            actions[:steps, k],
-            risk_event[:steps, k],
-            in_risk[:steps, k],
-            reward[:steps, k],
+            rec.positions[:, k],
+            aoi[:, k],
+            rec.actions[:, k],
+            rec.records["risk_event"][:, k],
+            rec.violation[:, k],
+            rec.report_rewards[:, k],
         )
         for k in range(episodes)
     ]

@@ -1,0 +1,191 @@
+"""The rollout recorder: every step of a batch of episodes on any batch env, as arrays.
+
+:func:`record_episodes` runs one episode in every copy of a :class:`~riskmarl.envs.batch.BatchEnv`
+(reset with the given seeds), acting with an action function until every copy is done, and keeps
+each step's arrays (:class:`Recording`): the training and the report rewards (float64), the
+actions, the violation flags (where the env has a violation key), the env's own step metrics
+(float64, or bool flags) and, when asked for, the agents' cells and the global states. Episodes
+end where the env says (the UAV world's all at ``episode_length``; a PettingZoo env's at their own
+steps): ``lengths`` holds each episode's steps, and its later rows are zeros. The records are
+preallocated for the env's episode length where it is known (the UAV world), else grow by doubling.
+
+The test metrics of :mod:`riskmarl.evaluate` (its ``Rollout``), the trajectories and frames of
+:mod:`riskmarl.envs.animate` are all read from these records.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any, Self
+
+import numpy as np
+
+from riskmarl.envs.batch import BatchEnv, Seeds, StepMetric
+from riskmarl.envs.meta import EnvMeta
+from riskmarl.errors import ConfigError
+
+#: At most this many steps per episode (a guard against an environment that never ends).
+MAX_EPISODE_STEPS = 100_000
+#: Steps the records of an env without a known episode length hold at first (they double as needed).
+INITIAL_STEPS = 64
+
+#: ``act(state [E, S]) -> actions [E, I]`` where every agent observes the state (and every action
+#: is allowed), else ``act(obs [E, I, O], mask [E, I, A]) -> actions [E, I]``.
+ActFn = Callable[..., np.ndarray]
+
+
+@dataclass(frozen=True)
+class Recording:
+    """Per-step records of a batch of episodes on any :class:`~riskmarl.envs.batch.BatchEnv`:
+    ``T`` steps (the longest episode), ``E`` episodes, ``I`` agents. Episode ``e`` ran
+    ``lengths[e]`` steps; its later rows are zeros (no reward, no violation)."""
+
+    meta: EnvMeta
+    seed: int
+    rewards: np.ndarray  # [T, E] float64 the training reward (what datasets store)
+    report_rewards: np.ndarray  # [T, E] float64 what returns sum (UAV: the paper's test reward)
+    lengths: np.ndarray  # [E] int64 steps of each episode
+    actions: np.ndarray  # [T, E, I] int64
+    violation: np.ndarray | None  # [T, E, I] bool (meta.violation_key), None without a key
+    records: dict[str, np.ndarray]  # the env's own step metrics, [T, E, ...] (float64 or bool)
+    step_metrics: tuple[StepMetric, ...] = ()
+    positions: np.ndarray | None = None  # [T + 1, E, I, 2] int64 (start cell first), if recorded
+    states: np.ndarray | None = None  # [T + 1, E, S] float32 (the start first), if recorded
+
+    @property
+    def episodes(self) -> int:
+        return int(self.rewards.shape[1])
+
+    @property
+    def equal_lengths(self) -> bool:
+        """Whether every episode ran all ``T`` steps (the UAV world's always do)."""
+        return bool((self.lengths == self.rewards.shape[0]).all())
+
+    def episode_slice(self, start: int, stop: int) -> Self:
+        """The episodes ``start .. stop - 1`` of the batch, as a rollout of their own. The arrays are
+        contiguous copies: numpy's sums then run in the order they run on a rollout of those
+        episodes alone (a strided view can sum in another order, and differ in the last digit)."""
+
+        def cut(a: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(a[:, start:stop])
+
+        return replace(
+            self,
+            rewards=cut(self.rewards),
+            report_rewards=cut(self.report_rewards),
+            lengths=self.lengths[start:stop].copy(),
+            actions=cut(self.actions),
+            violation=None if self.violation is None else cut(self.violation),
+            records={k: cut(v) for k, v in self.records.items()},
+            positions=None if self.positions is None else cut(self.positions),
+            states=None if self.states is None else cut(self.states),
+        )
+
+    def episode_returns(self) -> np.ndarray:
+        """``[E]``: the episode sums of :attr:`report_rewards` (raw units, not divided by the scale)."""
+        return self.report_rewards.sum(axis=0)
+
+    def scaled_returns(self) -> np.ndarray:
+        """``[E]``: the episode returns in report units (divided by ``meta.return_scale``)."""
+        return self.episode_returns() / self.meta.return_scale
+
+    def step_mean(self, values: np.ndarray) -> float:
+        """The mean of ``values [T, E, ...]`` over every recorded step (the steps each episode ran)."""
+        if self.equal_lengths:
+            return float(values.mean())
+        steps = np.arange(values.shape[0])[:, None] < self.lengths[None, :]  # [T, E]
+        return float(values[steps].mean())
+
+
+class _Recorder:
+    """Growable per-step records ``[capacity, ...]``: allocated at the first value (float64 for
+    floating values, else the value's dtype), doubled when a step does not fit."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = max(1, int(capacity))
+        self.arrays: dict[str, np.ndarray] = {}
+
+    def put(self, key: str, t: int, value: np.ndarray, dtype: Any = None) -> None:
+        arr = self.arrays.get(key)
+        if arr is None:
+            value = np.asarray(value)
+            kind = dtype or (np.float64 if np.issubdtype(value.dtype, np.floating) else value.dtype)
+            arr = self.arrays[key] = np.zeros((self.capacity, *value.shape), dtype=kind)
+        elif t >= arr.shape[0]:
+            arr = self.arrays[key] = np.concatenate([arr, np.zeros_like(arr)])
+        arr[t] = value
+
+    def take(self, key: str, steps: int) -> np.ndarray:
+        return self.arrays[key][:steps]
+
+
+def record_episodes(
+    env: BatchEnv,
+    act: ActFn,
+    seeds: Seeds,
+    seed: int = 0,
+    record_positions: bool = False,
+    record_states: bool = False,
+) -> Recording:
+    """One episode in every copy of ``env`` (reset with ``seeds``: an integer ``s`` gives copy e
+    ``s + e``), acting with ``act`` until every copy is done, every step recorded (the rollout
+    recorder). ``act`` gets ``state`` where the env's agents share it (``env.shared_obs``), else
+    ``obs``, and the mask where the env gives one (:data:`ActFn`); agents that have left act on
+    zeros (:meth:`~riskmarl.envs.batch.Batch.acting`). ``seed`` is what the rollout reports as its
+    seed. ``record_positions``: also the agents' cells, where the env has them; ``record_states``:
+    also the global states (float32, the start first)."""
+    e = env.num_envs
+    batch = env.reset(seeds)
+    rec = _Recorder(env.max_steps or INITIAL_STEPS)
+    cells = _Recorder(rec.capacity + 1)
+    start = env.positions() if record_positions else None
+    if start is not None:
+        cells.put("positions", 0, start)
+    if record_states:
+        cells.put("states", 0, batch.state, np.float32)
+    lengths = np.zeros(e, dtype=np.int64)
+    t = 0
+    while not env.done.all():
+        if t >= MAX_EPISODE_STEPS:
+            raise ConfigError(
+                f"env: an episode ran {MAX_EPISODE_STEPS} steps without ending; allowed: episodes that end"
+            )
+        now = batch.acting()
+        seen = now.state if env.shared_obs else now.obs
+        mask = now.mask
+        actions = act(seen) if mask is None else act(seen, mask)  # [E, I]
+        running = ~env.done
+        res = env.step(actions)
+        rec.put("actions", t, actions, np.int64)
+        rec.put("rewards", t, res.rewards)
+        rec.put("report_rewards", t, res.report_rewards)
+        for key, value in res.metrics.items():
+            rec.put(key, t, value)
+        if res.violation is not None:
+            rec.put("violation", t, res.violation)
+        cells_now = env.positions() if start is not None else None
+        if cells_now is not None:
+            cells.put("positions", t + 1, cells_now)
+        if record_states:
+            cells.put("states", t + 1, res.batch.state, np.float32)
+        lengths += running
+        batch = res.batch
+        t += 1
+    taken = {key: rec.take(key, t) for key in rec.arrays}
+    return Recording(
+        meta=env.meta,
+        seed=int(seed),
+        rewards=taken.pop("rewards"),
+        report_rewards=taken.pop("report_rewards"),
+        lengths=lengths,
+        actions=taken.pop("actions"),
+        violation=taken.pop("violation", None),
+        records=taken,
+        step_metrics=env.step_metrics,
+        positions=None if start is None else cells.take("positions", t + 1),
+        states=cells.take("states", t + 1) if record_states else None,
+    )
+
+
+__all__ = ["INITIAL_STEPS", "MAX_EPISODE_STEPS", "ActFn", "Recording", "record_episodes"]
