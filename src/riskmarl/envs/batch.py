@@ -56,7 +56,7 @@ if TYPE_CHECKING:
 Seeds = int | np.ndarray | list[int]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Batch:
     """What the agents of E copies see (module docstring)."""
 
@@ -82,7 +82,7 @@ class Batch:
         return Batch(obs, self.state, mask, self.active)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class StepResult:
     """One step of E copies (module docstring)."""
 
@@ -171,7 +171,13 @@ class UAVBatchEnv:
         return self._done
 
     def _batch(self, state: np.ndarray) -> Batch:
-        return Batch(np.broadcast_to(state[:, None, :], self._shape), state)
+        """The state ``[E, S]`` and, as ``obs``, a read-only view of it broadcast to ``[E, I, S]``
+        (stride 0 along the agents; built directly, a tenth of ``np.broadcast_to``'s cost)."""
+        if not state.flags.c_contiguous:
+            return Batch(np.broadcast_to(state[:, None, :], self._shape), state)
+        obs = np.ndarray(self._shape, state.dtype, buffer=state, strides=(state.strides[0], 0, state.strides[1]))
+        obs.flags.writeable = False
+        return Batch(obs, state)
 
     def reset(self, seed: Seeds, options: dict[str, Any] | None = None) -> Batch:
         """New episodes in every copy (:meth:`VectorUAVEnv.reset`; ``options`` as there)."""
