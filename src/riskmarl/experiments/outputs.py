@@ -78,17 +78,12 @@ EXTRA_FILES: dict[str, str] = {
 
 
 def evaluate_env(act: Any, env: EnvConfig | PZEnvSpec, episodes: int, seed: int) -> dict[str, float]:
-    """The test metrics (:data:`riskmarl.evaluate.METRIC_KEYS`) of ``act`` on ``episodes`` test
-    episodes of ``env`` from ``seed``: :func:`riskmarl.evaluate.evaluate_policy` for a UAV scenario
-    (``act(obs)``), :func:`riskmarl.pz_evaluate.evaluate_pz_policy` for a PettingZoo env
-    (``act(obs, mask)``)."""
-    if isinstance(env, EnvConfig):
-        from riskmarl.evaluate import evaluate_policy
+    """The test metrics of ``act`` on ``episodes`` test episodes of ``env`` from ``seed``
+    (:func:`riskmarl.evaluate.evaluate_policy`, on any env: ``act(obs)`` for the UAV world,
+    ``act(obs, mask)`` for a PettingZoo env; violations only where the env defines them)."""
+    from riskmarl.evaluate import evaluate_policy
 
-        return evaluate_policy(act, env, episodes, seed)
-    from riskmarl.pz_evaluate import evaluate_pz_policy
-
-    return evaluate_pz_policy(act, env, episodes, seed)
+    return evaluate_policy(act, env, episodes, seed)
 
 
 def policy_actor(policy: Any) -> Any:
@@ -158,7 +153,9 @@ def write_evaluation(cell: CellSpec, run_dir: Path, kind: str, act: Any, record:
     env = cell.env_spec()
     t0 = time.perf_counter()
     metrics = evaluate_env(act, env, episodes, eval_seed)
-    row = {"epoch": 0, **{k: metrics[k] for k in METRIC_KEYS}, "train_s": 0.0, "eval_s": time.perf_counter() - t0}
+    nan = float("nan")  # the metrics.csv columns of a run: NaN where the env reports nothing (as the learner's)
+    values = {k: metrics.get(k, nan) for k in METRIC_KEYS}
+    row = {"epoch": 0, **values, "train_s": 0.0, "eval_s": time.perf_counter() - t0}
     atomic_write_json(
         run_dir / "config.json",
         {
@@ -199,12 +196,12 @@ def record_trajectory(cell: CellSpec, run_dir: Path) -> None:
 
     policy = load_policy(run_dir / POLICY_FILE)
     traj = rollout(policy, cell.env_config(), episodes=1, seed=TEST_SEED, record_positions=True)
-    assert traj.positions is not None
+    assert traj.positions is not None and traj.violation is not None
     with atomic_path(run_dir / TRAJECTORY_FILE) as tmp, open(tmp, "wb") as handle:
         np.savez(
             handle,
             positions=traj.positions[:, 0],
-            in_risk_region=traj.in_risk_region[:, 0],
+            in_risk_region=traj.violation[:, 0],
             actions=traj.actions[:, 0],
             seed=np.int64(TEST_SEED),
         )
