@@ -15,9 +15,9 @@ from cli_helpers import error_line
 from riskmarl.cli import main
 from riskmarl.curves import curves_figure, learning_curves, plot_learning_curves
 from riskmarl.errors import CheckpointError, ConfigError
-from riskmarl.experiments.aggregate import bootstrap_band
 from riskmarl.io import write_metrics_csv
 from riskmarl.runfolder import METRICS_COLUMNS
+from riskmarl.stats import bootstrap_band
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

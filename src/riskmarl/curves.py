@@ -17,7 +17,7 @@ metric with one line per *group* of runs:
 - **Lines and bands.** The line is the mean over the group's runs, up to the last epoch they all
   have. The band (``band="ci"``, the default) is the pointwise 95 % percentile-bootstrap interval
   of that mean, the seeds resampled jointly over epochs
-  (:func:`riskmarl.experiments.aggregate.bootstrap_band`), or (``band="range"``) the minimum and
+  (:func:`riskmarl.stats.bootstrap_band`), or (``band="range"``) the minimum and
   maximum over the runs. A group of one run has no band. Groups whose runs have one row each (a
   sweep's behaviour or idle cells, evaluated once at epoch 0) are drawn as a dotted horizontal
   line across the panel.
@@ -45,6 +45,7 @@ import numpy as np
 
 from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.io import atomic_path, is_temporary, read_metrics_csv
+from riskmarl.stats import bootstrap_band
 
 METRICS_FILE = "metrics.csv"
 CONFIG_FILE = "config.json"
@@ -326,8 +327,6 @@ def group_runs(runs: Sequence[Run]) -> list[tuple[str, list[Run]]]:
 def group_curve(label: str, runs: Sequence[Run], metric: str, band: str = "ci") -> GroupCurve:
     """The mean of ``metric`` over ``runs`` per epoch, up to the last epoch they all have, with the
     band (``ci``: 95 % bootstrap interval of the mean; ``range``: min-max)."""
-    from riskmarl.experiments.aggregate import bootstrap_band
-
     if band not in BANDS:
         raise ConfigError(f"band: {band!r} is not a band; allowed: {', '.join(BANDS)}")
     length = min(len(r.rows) for r in runs)

@@ -39,6 +39,7 @@ from riskmarl.errors import ConfigError
 from riskmarl.nets import AgentMLP, ImplicitQuantileMLP
 from riskmarl.policy import GreedyActor, QPolicy
 from riskmarl.risk import empirical_cvar
+from riskmarl.text import memory_text
 from riskmarl.validation import check_int, check_seed
 
 #: Environment seed of test episode 0; episode b uses TEST_SEED + b.
@@ -64,16 +65,6 @@ MAX_ROLLOUT_BYTES = 2 * 2**30
 DEFAULT_WIDTH = 256
 
 ActFn = Callable[[np.ndarray], np.ndarray]
-
-
-def memory_text(n_bytes: float) -> str:
-    """``n_bytes`` in readable units (``"1.5 GiB"``)."""
-    value = float(n_bytes)
-    for unit in ("bytes", "KiB", "MiB", "GiB", "TiB", "PiB"):
-        if value < 1024 or unit == "PiB":
-            return f"{value:.0f} {unit}" if unit == "bytes" else f"{value:.3g} {unit}"
-        value /= 1024
-    raise AssertionError("unreachable")
 
 
 def episode_bytes(env_config: EnvConfig, record_positions: bool = False, width: int = DEFAULT_WIDTH) -> int:
@@ -397,7 +388,6 @@ __all__ = [
     "episode_bytes",
     "evaluate_policy",
     "max_test_episodes",
-    "memory_text",
     "rollout",
     "rollout_many",
     "stuck_episodes",

@@ -13,7 +13,7 @@ diagnostics CVaR_0.05 / CVaR_0.25 of the return.
 
 Runs are grouped by their algorithm (``meta["algo"]`` of the policy file). Each group's point at a
 measure is the mean over its runs with a 95 % percentile-bootstrap interval over the runs
-(:func:`riskmarl.experiments.aggregate.estimate`: 10,000 resamples, seed 0), on both axes of the
+(:func:`riskmarl.stats.estimate`: 10,000 resamples, seed 0), on both axes of the
 figure: average return against violations, and CVaR_0.15 against violations, a group's measures
 connected in the order given. *Reference* runs (e.g. the paper's fixed-xi MA-CCQR-CVaR) are
 evaluated on their own measure only and drawn as single points.
@@ -41,10 +41,10 @@ import numpy as np
 
 from riskmarl import evaluate as ev
 from riskmarl.errors import ConfigError
-from riskmarl.experiments.aggregate import BOOTSTRAP_SEED, CONFIDENCE, N_RESAMPLES, Estimate, aggregate, estimate_of
 from riskmarl.io import atomic_write_csv
 from riskmarl.policy import QPolicy
 from riskmarl.risk import RiskMeasure, parse_risk
+from riskmarl.stats import BOOTSTRAP_SEED, CONFIDENCE, N_RESAMPLES, Estimate, aggregate, estimate_of
 from riskmarl.validation import check_int, check_seed
 
 if TYPE_CHECKING:  # matplotlib is imported when a figure is drawn, not with the CLI's parser
@@ -338,7 +338,7 @@ def read_frontier_csv(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
 def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """One row per (role, algo, risk), in first-seen order: ``n`` runs and, for every metric of
     :data:`METRICS`, ``<metric>_mean``, ``_ci_low``, ``_ci_high`` (the 95 % bootstrap interval of the
-    mean over the runs; NaN with one run) and ``_n`` (:func:`riskmarl.experiments.aggregate.aggregate`)."""
+    mean over the runs; NaN with one run) and ``_n`` (:func:`riskmarl.stats.aggregate`)."""
     return aggregate(rows, ("role", "algo", "risk"), METRICS)
 
 

@@ -7,17 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from riskmarl.experiments.aggregate import (
-    Curve,
+from riskmarl.experiments.aggregate import Curve, curve
+from riskmarl.experiments.reproduce import convergence_epoch
+from riskmarl.stats import (
     Estimate,
     aggregate,
     bootstrap_band,
     bootstrap_ci,
-    curve,
     estimate,
     estimate_of,
 )
-from riskmarl.experiments.reproduce import convergence_epoch
 
 
 def test_two_values_give_their_range() -> None:

@@ -11,10 +11,10 @@ import pytest
 from riskmarl.envs import resolve
 from riskmarl.errors import ConfigError
 from riskmarl.experiments import cache
-from riskmarl.experiments.aggregate import Estimate
 from riskmarl.experiments.registry import EXPERIMENT_DEFS, FULL, QUICK, Setting
 from riskmarl.experiments.render import table3_claims
 from riskmarl.experiments.spec import DataParams, dataset_key
+from riskmarl.stats import Estimate
 
 
 def test_full_profile_cells_are_unchanged() -> None:

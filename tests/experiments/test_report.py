@@ -8,7 +8,7 @@ import numpy as np
 
 from riskmarl.envs import resolve
 from riskmarl.experiments import report as rp
-from riskmarl.experiments.aggregate import Curve, Estimate
+from riskmarl.experiments.aggregate import Curve
 from riskmarl.experiments.plots import (
     CurvePanel,
     TradeoffPoint,
@@ -17,6 +17,7 @@ from riskmarl.experiments.plots import (
     plot_tradeoff,
     plot_trajectories,
 )
+from riskmarl.stats import Estimate
 
 
 def assert_figure(paths: list[Path]) -> None:

@@ -20,13 +20,13 @@ from riskmarl.evaluate import TAIL_KEYS, visit_counts
 from riskmarl.experiments import cell as cell_module
 from riskmarl.experiments import render as render_module
 from riskmarl.experiments import report as rp
-from riskmarl.experiments.aggregate import ecdf
 from riskmarl.experiments.plots import VisitPanel, risk_outline, visits_figure
 from riskmarl.experiments.registry import EXPERIMENT_DEFS, resolve_profile
 from riskmarl.experiments.render import Context, CsvArtifact, FigureArtifact, tail_section
 from riskmarl.experiments.spec import CellSpec
 from riskmarl.experiments.tails import STUCK_KEY, TAIL_CVAR_KEYS, WORSE_KEY, read_tail, share_in, visit_share
 from riskmarl.io import read_metrics_csv
+from riskmarl.stats import ecdf
 
 torch.set_num_threads(1)
 

@@ -18,7 +18,7 @@ from riskmarl.data.registry import dataset_root, parse_name, registered_path
 from riskmarl.envs import EnvConfig, get_preset
 from riskmarl.envs.pz import EnvSpecError, spec_from_cli
 from riskmarl.errors import ConfigError
-from riskmarl.evaluate import memory_text
+from riskmarl.text import memory_text
 
 DQN_PREFIX = "dqn-"
 #: The keys of a config file's [collect] table (docs/config-files.md).

@@ -30,10 +30,10 @@ from pathlib import Path
 from typing import Any
 
 from riskmarl.configs import add_config_arguments, check_value, overrides_from_args, read_config_file
-from riskmarl.data.dataset import printable
 from riskmarl.envs import PRESETS, EnvConfig, resolve
 from riskmarl.envs.presets import DEFAULT_PRESET, NAME_KEY, RECTANGLES_KEY, SCENARIO_TABLE, scenario_table
 from riskmarl.errors import ConfigError, RiskmarlError
+from riskmarl.text import printable
 
 #: The default of ``--scenario``; the environment flags' help shows this preset's values.
 DEFAULT_SCENARIO = DEFAULT_PRESET

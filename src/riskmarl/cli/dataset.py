@@ -12,7 +12,6 @@ from typing import Any
 
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.data import dataset_card, format_card, import_published_csv, load_dataset, save_dataset
-from riskmarl.data.dataset import TEXT_LIMIT, printable
 from riskmarl.data.published import IMPORT_FORMATS, PUBLISHED_CODE, REWARD_RTOL
 from riskmarl.data.registry import (
     CACHE_RECORD,
@@ -26,7 +25,7 @@ from riskmarl.data.registry import (
 from riskmarl.envs import PRESETS, EnvConfig, resolve
 from riskmarl.envs.pz import spec_from_cli
 from riskmarl.errors import ConfigError
-from riskmarl.evaluate import memory_text
+from riskmarl.text import TEXT_LIMIT, memory_text, printable
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

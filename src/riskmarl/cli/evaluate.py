@@ -11,7 +11,6 @@ import numpy as np
 
 from riskmarl.cli.common import override_report, print_overrides
 from riskmarl.configs import add_config_arguments, overrides_from_args
-from riskmarl.data.dataset import printable
 from riskmarl.envs import EnvConfig, get_preset
 from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.evaluate import (
@@ -20,12 +19,12 @@ from riskmarl.evaluate import (
     TAIL_LEVELS,
     TEST_SEED,
     max_test_episodes,
-    memory_text,
     rollout,
 )
 from riskmarl.io import atomic_path
 from riskmarl.policy import POLICY_FORMAT, QPolicy, load_policy, read_format_tag
 from riskmarl.risk import RISK_FORMS
+from riskmarl.text import memory_text, printable
 
 if TYPE_CHECKING:
     from riskmarl.envs.pz import PZEnvSpec

@@ -7,8 +7,9 @@ import time
 from pathlib import Path
 
 from riskmarl.errors import ConfigError
-from riskmarl.evaluate import MAX_ROLLOUT_BYTES, TEST_SEED, memory_text
+from riskmarl.evaluate import MAX_ROLLOUT_BYTES, TEST_SEED
 from riskmarl.risk import RISK_FORMS, parse_risk_list
+from riskmarl.text import memory_text
 
 HELP = """\
 what it does:

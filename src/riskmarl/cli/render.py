@@ -6,7 +6,6 @@ import argparse
 from pathlib import Path
 
 from riskmarl.cli.evaluate import resolve_policy
-from riskmarl.data.dataset import printable
 from riskmarl.envs.animate import (
     ANIMATION_DPI,
     ANIMATION_INCHES,
@@ -26,6 +25,7 @@ from riskmarl.envs.animate import (
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import TEST_SEED
 from riskmarl.experiments.groups import paper_name
+from riskmarl.text import printable
 from riskmarl.validation import check_int, check_seed
 
 

@@ -34,7 +34,6 @@ from riskmarl.data.dataset import (
     arrays_sha256,
     check_pz_env,
     load_dataset,
-    printable,
     save_dataset,
 )
 from riskmarl.data.online_dqn import OnlineDQNConfig
@@ -65,7 +64,6 @@ __all__ = [
     "list_cache",
     "list_datasets",
     "load_dataset",
-    "printable",
     "registered_names",
     "registered_path",
     "resolve_dataset",

@@ -33,7 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from riskmarl.data.dataset import OfflineDataset, printable
+from riskmarl.data.dataset import OfflineDataset
+from riskmarl.text import printable
 
 #: The CVaR level of the card (the paper's Table III).
 CARD_CVAR_LEVEL = 0.15

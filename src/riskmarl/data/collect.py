@@ -42,9 +42,9 @@ from riskmarl.data.dataset import FORMAT_NAME, FORMAT_VERSION, OfflineDataset, s
 from riskmarl.data.online_dqn import Experience, OnlineDQNConfig, run_online_dqn
 from riskmarl.envs import EnvConfig, VectorUAVEnv, resolve
 from riskmarl.errors import ConfigError
-from riskmarl.evaluate import memory_text
 from riskmarl.io import atomic_path
 from riskmarl.policy import QPolicy, load_policy, policy_bytes
+from riskmarl.text import memory_text
 from riskmarl.validation import check_int, check_number, check_seed
 
 Behaviour = Literal["online-dqn", "random", "expert", "medium", "replay"]

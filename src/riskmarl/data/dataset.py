@@ -59,6 +59,7 @@ from riskmarl.envs import EnvConfig
 from riskmarl.envs.pz import PZEnvSpec
 from riskmarl.errors import DatasetError
 from riskmarl.io import atomic_path
+from riskmarl.text import printable
 from riskmarl.validation import check_int
 
 FORMAT_NAME = "riskmarl-dataset"
@@ -128,23 +129,6 @@ REQUIRED_METADATA = (
     "package_version",
     "sha256",
 )
-
-
-#: Longest text of a value a message or the card quotes from a file; longer ones are cut.
-TEXT_LIMIT = 200
-
-
-def printable(value: object, limit: int = TEXT_LIMIT) -> str:
-    """``value`` as one line of text safe for a terminal: control and other non-printable
-    characters (escape codes, bidi overrides, newlines) escaped as ``\\x1b``, ``\\u202e``, ...,
-    and text longer than ``limit`` cut, with a note of the full length."""
-    text = value if isinstance(value, str) else str(value)
-    full = len(text)
-    if full > limit:
-        text = text[:limit]
-    if not text.isprintable():
-        text = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in text)
-    return text if full <= limit else f"{text}... [cut, {full} characters in all]"
 
 
 @dataclass
@@ -678,13 +662,11 @@ __all__ = [
     "PZ_INFO_ARRAYS",
     "READABLE_VERSIONS",
     "REQUIRED_METADATA",
-    "TEXT_LIMIT",
     "OfflineDataset",
     "arrays_sha256",
     "check_env",
     "check_pz_env",
     "load_dataset",
-    "printable",
     "save_dataset",
     "validate_dataset",
 ]

@@ -55,13 +55,13 @@ from riskmarl.data.dataset import (
     FORMAT_VERSION,
     OfflineDataset,
     arrays_sha256,
-    printable,
     validate_dataset,
 )
 from riskmarl.envs import EnvConfig, power_table, resolve
 from riskmarl.envs.config import DIRECTIONS, N_DIRECTIONS
 from riskmarl.errors import ConfigError, DatasetError
 from riskmarl.io import file_sha256
+from riskmarl.text import printable
 
 ImportFormat = Literal["published-csv"]
 IMPORT_FORMATS: tuple[str, ...] = get_args(ImportFormat)

@@ -87,9 +87,9 @@ from riskmarl.envs.pz import (
     probe_env,
 )
 from riskmarl.errors import CheckpointError, ConfigError
-from riskmarl.evaluate import memory_text
 from riskmarl.nets import BatchedLinear, NetSpec
 from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
+from riskmarl.text import memory_text
 from riskmarl.validation import check_int, check_number, check_seed
 
 #: Copies of the env stepped together by default (every behaviour).

@@ -38,6 +38,7 @@ from typing import Any
 
 from riskmarl.errors import ConfigError, DatasetError
 from riskmarl.io import is_temporary
+from riskmarl.text import printable
 
 #: The environment variable that sets the registry folder.
 ROOT_ENV = "RISKMARL_DATASETS"
@@ -78,8 +79,6 @@ def parse_name(text: str, field: str = "name") -> DatasetName:
     """``text`` as a :class:`DatasetName`; a :class:`ConfigError` naming ``field`` if it is not one."""
     match = NAME_RE.match(text) if isinstance(text, str) and len(text) <= MAX_NAME_LENGTH else None
     if match is None:
-        from riskmarl.data.dataset import printable
-
         shown = printable(repr(text) if isinstance(text, str) else text)
         long = (
             f" (longer than {MAX_NAME_LENGTH} characters)"
@@ -161,8 +160,6 @@ def resolve_dataset(text: str | os.PathLike[str], root: str | os.PathLike[str] |
     name = lookup(given, root)
     if name is not None:
         return registered_path(name, root)
-    from riskmarl.data.dataset import printable
-
     base = Path(root) if root is not None else dataset_root()
     names = registered_names(base)
     close = difflib.get_close_matches(given, names, n=3, cutoff=0.6)
@@ -226,8 +223,6 @@ def _value_text(value: Any) -> str:
 def behaviour_text(card: dict[str, Any]) -> str:
     """The behaviour policy and the slice of a card: ``online-dqn 6 % from 50 %`` (the share of the
     behaviour's transitions kept, from where)."""
-    from riskmarl.data.dataset import printable
-
     name = printable((card.get("behaviour") or {}).get("name"), 40)
     sl = card.get("slice")
     fraction, start = (sl.get("fraction"), sl.get("start")) if isinstance(sl, dict) else (None, None)

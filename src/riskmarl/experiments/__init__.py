@@ -6,7 +6,8 @@
   cells, the trajectories that figures need and every cell's tail evaluation);
 - :mod:`~riskmarl.experiments.backends`: the local process pool and the Ray backend;
 - :mod:`~riskmarl.experiments.sweep`: the scheduler and the sweep table ``cells.csv``;
-- :mod:`~riskmarl.experiments.aggregate`: means and 95 % bootstrap intervals across seeds;
+- :mod:`~riskmarl.experiments.aggregate`: curves across seeds (the means and 95 % bootstrap
+  intervals themselves are :mod:`riskmarl.stats`);
 - :mod:`~riskmarl.experiments.tails`: the cells' tail evaluations (``tail.json`` / ``tail.npz``),
   read and summarised over seeds for the report's tail diagnostics;
 - :mod:`~riskmarl.experiments.plots`, :mod:`~riskmarl.experiments.report`: figures and reports;
@@ -23,9 +24,9 @@ training internals. Every file is written through :mod:`riskmarl.io`.
 
 from __future__ import annotations
 
-from riskmarl.experiments.aggregate import Estimate, bootstrap_band, bootstrap_ci, estimate
 from riskmarl.experiments.spec import CellSpec, DataParams, dataset_key, expand_grid, parse_seeds
 from riskmarl.experiments.sweep import SweepResult, run_sweep
+from riskmarl.stats import Estimate, bootstrap_band, bootstrap_ci, estimate
 
 __all__ = [
     "CellSpec",

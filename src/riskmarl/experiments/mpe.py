@@ -36,8 +36,8 @@ import numpy as np
 
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import TEST_SEED
-from riskmarl.experiments.aggregate import estimate
 from riskmarl.experiments.report import markdown_table
+from riskmarl.stats import estimate
 from riskmarl.validation import check_int
 
 #: The env of the experiment and its kwargs (mpe2 1.2.0 names it simple_spread_v4).

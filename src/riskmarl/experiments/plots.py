@@ -29,9 +29,10 @@ from matplotlib.patches import Patch, Rectangle
 
 from riskmarl.envs import EnvConfig
 from riskmarl.envs.animate import RISK_FACE, UAV_HEX, cell_axis_labels
-from riskmarl.experiments.aggregate import Curve, Estimate, ecdf
+from riskmarl.experiments.aggregate import Curve
 from riskmarl.experiments.groups import centralised, plot_family
 from riskmarl.io import atomic_path
+from riskmarl.stats import Estimate, ecdf
 
 #: One colour per algorithm family (independent and centralised variants share it; centralised
 #: ones are dashed), so that figures are comparable.

@@ -38,7 +38,7 @@ from riskmarl import __version__
 from riskmarl.algos import ALGORITHMS
 from riskmarl.envs import resolve
 from riskmarl.experiments import report as rp
-from riskmarl.experiments.aggregate import Curve, Estimate, aggregate, curve, estimate_of
+from riskmarl.experiments.aggregate import Curve, curve
 from riskmarl.experiments.cell import METRICS_FILE, TAIL_FILE, TRAJECTORY_FILE, run_dir_of
 from riskmarl.experiments.groups import CENTRAL_OF, CONSERVATIVE_QUANTILE_INDEPENDENT, PLAIN_INDEPENDENT, paper_name
 from riskmarl.experiments.paper import PAPER_CLAIMS, PAPER_TABLE3
@@ -73,6 +73,7 @@ from riskmarl.experiments.tails import (
     visit_share,
 )
 from riskmarl.io import read_metrics_csv
+from riskmarl.stats import Estimate, aggregate, estimate_of
 
 #: Metrics aggregated over seeds in every table.
 METRICS = ("return_avg", "return_cvar", "violations_pct", "sum_aoi", "sum_power_w", "mean_aoi", "sum_power")

@@ -34,7 +34,6 @@ from typing import Any
 from matplotlib.figure import Figure
 
 from riskmarl.experiments import report as rp
-from riskmarl.experiments.aggregate import Estimate, estimate
 from riskmarl.experiments.groups import paper_name
 from riskmarl.experiments.plots import style_of
 from riskmarl.experiments.registry import ABLATION_OPTIONS, PAPER_VARIANT, Setting
@@ -53,6 +52,7 @@ from riskmarl.experiments.render import (
 )
 from riskmarl.experiments.tails import STUCK_KEY, read_tail
 from riskmarl.frontier import difference_of_means
+from riskmarl.stats import Estimate, estimate
 
 #: The metrics of the ablation: key, label, digits, unit of a difference.
 ABLATION_METRICS: tuple[tuple[str, str, int, str], ...] = (

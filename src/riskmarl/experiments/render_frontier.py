@@ -32,7 +32,6 @@ from typing import Any
 from riskmarl.algos import ALGORITHMS
 from riskmarl.evaluate import TEST_SEED
 from riskmarl.experiments import report as rp
-from riskmarl.experiments.aggregate import Estimate
 from riskmarl.experiments.cell import FRONTIER_FILE, run_dir_of
 from riskmarl.experiments.groups import paper_name
 from riskmarl.experiments.registry import FRONTIER_MEASURES as MEASURES
@@ -59,6 +58,7 @@ from riskmarl.frontier import (
     values,
 )
 from riskmarl.risk import parse_risk
+from riskmarl.stats import Estimate
 
 #: Claim (a): the measure of risk control and the one it is compared with.
 AVERSE, NEUTRAL = "cvar:0.1", "mean"

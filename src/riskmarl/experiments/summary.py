@@ -2,7 +2,7 @@
 
 Every cell with a folder under ``DIR/runs`` is read (its ``cell.json`` and final metrics); cells
 that differ only in their training seed form a group, and each group gets the mean and the 95 %
-bootstrap interval (:mod:`riskmarl.experiments.aggregate`) of every metric over its finished
+bootstrap interval (:mod:`riskmarl.stats`) of every metric over its finished
 seeds. Written to ``DIR/summary.csv`` and ``DIR/summary.md``.
 
 The groups are sorted by their key columns (algorithm first, then the swept parameters by name)
@@ -20,11 +20,11 @@ from pathlib import Path
 from typing import Any
 
 from riskmarl.errors import ConfigError
-from riskmarl.experiments.aggregate import aggregate, estimate_of
 from riskmarl.experiments.report import markdown_table
 from riskmarl.experiments.spec import CellSpec
 from riskmarl.experiments.sweep import load_sweep_cells, table_rows, write_csv
 from riskmarl.io import atomic_write_text
+from riskmarl.stats import aggregate, estimate_of
 
 DEFAULT_METRICS = ("return_avg", "return_cvar", "violations_pct", "sum_aoi", "sum_power_w")
 

@@ -5,8 +5,8 @@ episodes (:func:`riskmarl.experiments.cell.record_tail`): ``tail.json`` (the tai
 ``tail.npz`` (the episode returns in raw units and the UAVs' visits per cell). This module reads
 them (:func:`read_tail`), groups a setting's seeds of one algorithm (:class:`TailGroup`) and
 computes what the report shows from them: means and 95 % bootstrap intervals over seeds of the
-tail metrics (:func:`riskmarl.experiments.aggregate.estimate`, as in every table), the pooled
-episode returns (whose empirical CDF :func:`riskmarl.experiments.aggregate.ecdf` gives) and the
+tail metrics (:func:`riskmarl.stats.estimate`, as in every table), the pooled
+episode returns (whose empirical CDF :func:`riskmarl.stats.ecdf` gives) and the
 share of visits per cell (:func:`visit_share`). It reads files only: no rollout, nothing written.
 """
 
@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from riskmarl.evaluate import RETURN_SCALE, STUCK_KEY, TAIL_KEYS
-from riskmarl.experiments.aggregate import Estimate, estimate
 from riskmarl.experiments.cell import TAIL_ARRAYS_FILE, TAIL_FILE
+from riskmarl.stats import Estimate, estimate
 
 #: The count of test episodes worse than the dataset's worst episode.
 WORSE_KEY = "worse_than_data"
