@@ -36,7 +36,7 @@ import torch
 from riskmarl.algos import ALGORITHMS
 from riskmarl.envs import get_preset
 from riskmarl.evaluate import rollout
-from riskmarl.frontier import DEFAULT_MEASURES
+from riskmarl.experiments.frontier import DEFAULT_MEASURES
 from riskmarl.nets import NetSpec, make_net
 from riskmarl.policy import load_policy, save_policy
 from riskmarl.risk import parse_risk_list

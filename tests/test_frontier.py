@@ -1,4 +1,4 @@
-"""The risk frontier (`riskmarl.frontier`, `riskmarl frontier`): rows, intervals, skips, files."""
+"""The risk frontier (`riskmarl.experiments.frontier`, `riskmarl frontier`): rows, intervals, skips, files."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import riskmarl.evaluate
 from riskmarl.cli import main
 from riskmarl.envs import get_preset
 from riskmarl.errors import ConfigError
-from riskmarl.frontier import (
+from riskmarl.experiments.frontier import (
     COLUMNS,
     FRONTIER_COLUMNS,
     FrontierRun,

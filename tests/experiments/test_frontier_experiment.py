@@ -16,6 +16,7 @@ from fakes_sweep import tiny_reproduce_args
 
 import riskmarl.evaluate
 from riskmarl.cli import main
+from riskmarl.experiments.frontier import COLUMNS
 from riskmarl.experiments.registry import (
     EXPERIMENT_DEFS,
     FRONTIER_MEASURES,
@@ -27,7 +28,6 @@ from riskmarl.experiments.registry import (
 from riskmarl.experiments.render import RENDERERS
 from riskmarl.experiments.render_frontier import is_reference, risk_control_claim, train_once_claim
 from riskmarl.experiments.reproduce import build_report
-from riskmarl.frontier import COLUMNS
 
 torch.set_num_threads(1)
 

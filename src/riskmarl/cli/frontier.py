@@ -43,7 +43,7 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    from riskmarl.frontier import DEFAULT_MEASURES
+    from riskmarl.experiments.frontier import DEFAULT_MEASURES
 
     p = sub.add_parser(
         "frontier",
@@ -107,8 +107,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def run(args: argparse.Namespace) -> int:
     from riskmarl.cli.evaluate import resolve_policy
-    from riskmarl.experiments.report import markdown_table
-    from riskmarl.frontier import (
+    from riskmarl.experiments.frontier import (
         TABLE_COLUMNS,
         FrontierRun,
         Role,
@@ -117,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
         summary_table,
         write_frontier,
     )
+    from riskmarl.experiments.report import markdown_table
     from riskmarl.io import file_sha256
 
     measures = parse_risk_list(args.risk)

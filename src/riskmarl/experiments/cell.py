@@ -365,11 +365,11 @@ def record_frontier(cell: CellSpec, run_dir: Path) -> None:
     :data:`riskmarl.experiments.registry.FRONTIER_MEASURES` its head can represent (a xi-scaled
     head, a *reference* run, acts on its own measure only), each on
     :func:`~riskmarl.experiments.registry.frontier_episodes` test episodes from
-    :data:`riskmarl.evaluate.TEST_SEED`; the rows (:data:`riskmarl.frontier.COLUMNS`, the run
+    :data:`riskmarl.evaluate.TEST_SEED`; the rows (:data:`riskmarl.experiments.frontier.COLUMNS`, the run
     labelled ``runs/<cell name>``) go to ``frontier.csv``."""
     from riskmarl.evaluate import TEST_SEED
+    from riskmarl.experiments.frontier import FrontierRun, run_frontier, write_frontier_csv
     from riskmarl.experiments.registry import FRONTIER_MEASURES, frontier_episodes
-    from riskmarl.frontier import FrontierRun, run_frontier, write_frontier_csv
     from riskmarl.policy import load_policy
 
     path = run_dir / POLICY_FILE

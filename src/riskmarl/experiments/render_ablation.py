@@ -18,7 +18,7 @@ evaluation, and n), the figure ``ablation/ablation``
 (per setting a row, per metric a panel, the variants as grouped points with interval bars), a
 Markdown table, and the effects (:func:`ablation_effects`): each variant's difference of means from
 the paper-equations variant with a bootstrap interval over seeds
-(:func:`riskmarl.frontier.difference_of_means`), and the single switch that moves each metric most.
+(:func:`riskmarl.experiments.frontier.difference_of_means`), and the single switch that moves each metric most.
 
 Importing this module registers :func:`render_ablation` as the renderer ``ablation`` in
 :data:`riskmarl.experiments.render.RENDERERS` (:mod:`riskmarl.experiments.reproduce` imports it).
@@ -34,6 +34,7 @@ from typing import Any
 from matplotlib.figure import Figure
 
 from riskmarl.experiments import report as rp
+from riskmarl.experiments.frontier import difference_of_means
 from riskmarl.experiments.groups import paper_name
 from riskmarl.experiments.plots import style_of
 from riskmarl.experiments.registry import ABLATION_OPTIONS, PAPER_VARIANT, Setting
@@ -51,7 +52,6 @@ from riskmarl.experiments.render import (
     tail_section,
 )
 from riskmarl.experiments.tails import STUCK_KEY, read_tail
-from riskmarl.frontier import difference_of_means
 from riskmarl.stats import Estimate, estimate
 
 #: The metrics of the ablation: key, label, digits, unit of a difference.

@@ -21,9 +21,10 @@ evaluated on their own measure only and drawn as single points.
 A fixed head that cannot represent a measure (a xi-scaled head and a measure reading beyond its
 xi-tail) is skipped for that measure with a warning; a measure no run can represent is an error.
 
-Layers: this module sits beside :mod:`riskmarl.experiments` (it uses its bootstrap and its figure
-writer) and below the CLI (``riskmarl frontier``) and the reproduction (``riskmarl reproduce
-frontier``); it takes loaded policies, not paths.
+Layers: this module is part of :mod:`riskmarl.experiments`, above its figure writer and its names
+of the presets (:mod:`~riskmarl.experiments.plots`, :mod:`~riskmarl.experiments.groups`) and below
+the cells and renderers of ``riskmarl reproduce frontier``; its statistics are :mod:`riskmarl.stats`
+and the CLI (``riskmarl frontier``) sits above it. It takes loaded policies, not paths.
 """
 
 from __future__ import annotations
@@ -193,7 +194,7 @@ def evaluate_task(
     policy = task.policy
     metrics: dict[str, float]
     if policy.env_spec is not None:
-        from riskmarl.pz_evaluate import rollout_pz
+        from riskmarl.pz_evaluate import rollout_pz  # lazy: only a PettingZoo policy needs it
 
         pz = rollout_pz(policy.actor(), policy.env_spec, episodes, seed, violation_info)
         metrics, tail = pz.metrics(), pz.tail_metrics()
@@ -228,7 +229,7 @@ def row_key(row: Mapping[str, Any]) -> tuple[str, ...]:
 def _progress_bar(total: int, progress: bool) -> Any:
     if not progress or not sys.stderr.isatty():
         return None
-    from tqdm.auto import tqdm
+    from tqdm.auto import tqdm  # lazy: import cost, only with a progress bar
 
     return tqdm(total=total, unit="rollout", desc="frontier", dynamic_ncols=True, leave=False)
 
@@ -469,6 +470,7 @@ def _errors(est: Estimate) -> list[list[float]]:
 
 
 def _style(algo: str, index: int) -> dict[str, Any]:
+    # lazy: plotting only (plots imports matplotlib)
     from riskmarl.algos import ALGORITHMS
     from riskmarl.experiments.plots import style_of
 
@@ -478,7 +480,7 @@ def _style(algo: str, index: int) -> dict[str, Any]:
 
 
 def _label(algo: str) -> str:
-    from riskmarl.experiments.groups import paper_name
+    from riskmarl.experiments.groups import paper_name  # lazy: plotting only
 
     return paper_name(algo)
 
@@ -489,7 +491,7 @@ def frontier_figure(
     """Two panels: average return and CVaR_0.15 of the return against violations. Per group, the
     mean over its runs at each measure (95 % bootstrap intervals over the runs on both axes),
     connected in the order of ``measures`` and labelled with the measure; reference points as stars."""
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy: plotting only (import cost)
 
     order = [parse_risk(m).spec for m in measures]
     fig = Figure(figsize=(13.0, 5.2))
@@ -542,7 +544,7 @@ def write_frontier(
 ) -> list[Path]:
     """Write ``out/frontier.csv``, ``out/frontier.png`` and ``out/frontier.pdf`` (each atomically;
     the folder is made if missing, an existing one is fine); returns the three paths."""
-    from riskmarl.experiments.plots import save
+    from riskmarl.experiments.plots import save  # lazy: plotting only (plots imports matplotlib)
 
     folder = Path(out)
     if folder.exists() and not folder.is_dir():
