@@ -14,7 +14,8 @@ import torch
 from cli_helpers import error_line
 from riskmarl.cli import main
 from riskmarl.data import load_dataset, registered_names, registered_path, resolve_dataset
-from riskmarl.data.registry import DatasetName, dataset_root, dataset_source, list_cache, parse_name
+from riskmarl.data.catalog import list_cache
+from riskmarl.data.registry import DatasetName, dataset_root, dataset_source, parse_name
 from riskmarl.errors import ConfigError, DatasetError
 
 torch.set_num_threads(1)

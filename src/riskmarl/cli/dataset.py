@@ -12,6 +12,7 @@ from typing import Any
 
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.data import dataset_card, format_card, import_published_csv, load_dataset, save_dataset
+from riskmarl.data.catalog import list_cache, list_datasets
 from riskmarl.data.published import IMPORT_FORMATS, PUBLISHED_CODE, REWARD_RTOL
 from riskmarl.data.registry import (
     CACHE_RECORD,
@@ -19,8 +20,6 @@ from riskmarl.data.registry import (
     cache_folder,
     dataset_root,
     flatten,
-    list_cache,
-    list_datasets,
 )
 from riskmarl.envs import PRESETS, EnvConfig, resolve
 from riskmarl.envs.pz import spec_from_cli

@@ -24,10 +24,12 @@ Public API (``docs/datasets.md`` is the user guide):
 - Named datasets (:mod:`riskmarl.data.registry`): :func:`resolve_dataset` ``(text) -> Path`` (an
   existing path, else a registered name ``NAMESPACE/NAME-vN``; :func:`load_dataset` calls it),
   :func:`registered_path` ``(name)``, :func:`dataset_root` (``$RISKMARL_DATASETS`` or
-  ``~/.riskmarl/datasets``), :func:`list_datasets` and :func:`list_cache` ``(folder)`` (card summaries).
+  ``~/.riskmarl/datasets``), :func:`list_datasets` and :func:`list_cache` ``(folder)`` (card summaries,
+  :mod:`riskmarl.data.catalog`).
 """
 
 from riskmarl.data.card import dataset_card, format_card
+from riskmarl.data.catalog import list_cache, list_datasets
 from riskmarl.data.collect import BEHAVIOURS, behaviour_policy_path, collect_dataset, slice_rows
 from riskmarl.data.dataset import (
     OfflineDataset,
@@ -41,8 +43,6 @@ from riskmarl.data.published import import_published_csv
 from riskmarl.data.pz_collect import collect_pz_dataset
 from riskmarl.data.registry import (
     dataset_root,
-    list_cache,
-    list_datasets,
     registered_names,
     registered_path,
     resolve_dataset,
