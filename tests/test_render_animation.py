@@ -15,14 +15,13 @@ from riskmarl.envs import EnvConfig, get_preset
 from riskmarl.envs import animate as animate_module
 from riskmarl.envs.animate import (
     ANIMATION_DPI,
-    ANIMATION_INCHES,
-    GridView,
     default_steps,
     filmstrip_figure,
     play,
     replay,
     write_animation,
 )
+from riskmarl.envs.frames import ANIMATION_INCHES, GridView
 from riskmarl.errors import RiskmarlError
 from riskmarl.evaluate import TEST_SEED, rollout
 from riskmarl.io import is_temporary

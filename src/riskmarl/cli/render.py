@@ -8,7 +8,6 @@ from pathlib import Path
 from riskmarl.cli.evaluate import resolve_policy
 from riskmarl.envs.animate import (
     ANIMATION_DPI,
-    ANIMATION_INCHES,
     DEFAULT_FILMSTRIP_FRAMES,
     DEFAULT_FPS,
     FILMSTRIP_DPI,
@@ -22,6 +21,7 @@ from riskmarl.envs.animate import (
     write_animation,
     write_filmstrip,
 )
+from riskmarl.envs.frames import ANIMATION_INCHES
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import TEST_SEED
 from riskmarl.experiments.groups import paper_name

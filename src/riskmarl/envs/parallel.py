@@ -9,7 +9,7 @@ Rendering follows Gymnasium's conventions (``metadata["render_modes"]``, ``rende
 ``render_mode="rgb_array"`` makes :meth:`UAVParallelEnv.render` return an image (numpy only,
 :mod:`riskmarl.envs.render`); ``render_mode="human"`` draws every state into a matplotlib window
 as it happens, from ``reset`` and each ``step`` (``render()`` then returns ``None``): the frames of
-:mod:`riskmarl.envs.animate`, with the devices' AoI, the device each UAV serves, the risk events,
+:mod:`riskmarl.envs.frames`, with the devices' AoI, the device each UAV serves, the risk events,
 the step and the return so far. pyplot (a GUI backend) is imported only when the window opens.
 """
 
@@ -158,7 +158,11 @@ class UAVParallelEnv(ParallelEnv):  # type: ignore[misc]
         if self.render_mode == "rgb_array":
             return render_rgb(self.config, self._core.positions[0])
         if self.render_mode == "human":
-            from riskmarl.envs.animate import RETURN_SCALE, FrameState, HumanViewer
+            from riskmarl.envs.frames import (  # lazy: matplotlib only for the window
+                RETURN_SCALE,
+                FrameState,
+                HumanViewer,
+            )
 
             if self._viewer is None or not self._viewer.is_open:
                 self._viewer = HumanViewer(self.config, self.metadata["render_fps"])

@@ -28,7 +28,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
 from riskmarl.envs import EnvConfig
-from riskmarl.envs.animate import RISK_FACE, UAV_HEX, cell_axis_labels
+from riskmarl.envs.frames import RISK_FACE, UAV_HEX, cell_axis_labels
 from riskmarl.experiments.aggregate import Curve
 from riskmarl.experiments.groups import centralised, plot_family
 from riskmarl.io import atomic_path
@@ -45,7 +45,7 @@ FAMILY_COLOURS = {
     "iqn": "#9467bd",
     "online": "#000000",
 }
-#: The UAVs' colours: those of the environment's own pictures (:mod:`riskmarl.envs.animate`).
+#: The UAVs' colours: those of the environment's own pictures (:mod:`riskmarl.envs.frames`).
 UAV_COLOURS = UAV_HEX
 
 
