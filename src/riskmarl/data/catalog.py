@@ -142,7 +142,6 @@ def list_cache(folder: str | os.PathLike[str]) -> list[dict[str, Any]]:
     return out
 
 
-
 __all__ = [
     "behaviour_text",
     "folder_bytes",
