@@ -14,6 +14,11 @@ whose writer is gone.
 
 A full disk (``ENOSPC``, ``EDQUOT``) raises :class:`~riskmarl.errors.StorageError`: one line naming
 the file, saying that its previous version is intact.
+
+JSON is strict (RFC 8259): every JSON file riskmarl writes (:func:`atomic_write_json`) and every
+``--json`` output (:func:`json_text`) has ``null`` where a number is not finite (NaN, Infinity),
+never the non-standard ``NaN`` / ``Infinity`` tokens that other parsers refuse. A reader that
+computes with such a number reads ``null`` back as NaN (:func:`number_or_nan`).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import errno
 import hashlib
 import io
 import json
+import math
 import os
 import re
 import shutil
@@ -31,6 +37,8 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from riskmarl.errors import StorageError
 
@@ -130,9 +138,40 @@ def atomic_write_text(path: PathLike, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def strict_json_value(value: Any) -> Any:
+    """``value`` as strict JSON can hold it: every non-finite float (NaN, +-inf; Python's or numpy's)
+    as ``None`` (JSON ``null``), numpy scalars and arrays as Python numbers and lists, tuples as
+    lists, through nested dicts, lists and tuples. Anything else is returned as it is."""
+    if value is None or isinstance(value, bool | int | str):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Mapping):
+        return {key: strict_json_value(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [strict_json_value(item) for item in value]
+    if isinstance(value, np.ndarray | np.generic):
+        return strict_json_value(value.tolist())
+    return value
+
+
+def json_text(data: Any, *, indent: int | None = 2, sort_keys: bool = False) -> str:
+    """``data`` as strict JSON text (:func:`strict_json_value`: non-finite numbers as ``null``;
+    ``allow_nan=False``); values JSON has no type for (a path) as their text. The one JSON encoder
+    of every ``--json`` output and of :func:`atomic_write_json`."""
+    return json.dumps(strict_json_value(data), indent=indent, sort_keys=sort_keys, allow_nan=False, default=str)
+
+
+def number_or_nan(value: Any) -> float:
+    """A number read back from riskmarl's JSON as a float: ``null`` (a non-finite number when it was
+    written, :func:`json_text`) is NaN."""
+    return math.nan if value is None else float(value)
+
+
 def atomic_write_json(path: PathLike, data: Any, *, sort_keys: bool = True) -> Path:
-    """Write ``data`` as indented JSON (one trailing newline) to ``path`` atomically."""
-    return atomic_write_text(path, json.dumps(data, indent=2, sort_keys=sort_keys, default=str) + "\n")
+    """Write ``data`` as indented strict JSON (:func:`json_text`, one trailing newline) to ``path``
+    atomically."""
+    return atomic_write_text(path, json_text(data, sort_keys=sort_keys) + "\n")
 
 
 def csv_text(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
@@ -282,9 +321,12 @@ __all__ = [
     "csv_text",
     "file_sha256",
     "is_temporary",
+    "json_text",
+    "number_or_nan",
     "publish_dir",
     "read_metrics_csv",
     "remove_stale_temporaries",
+    "strict_json_value",
     "temporary_dir",
     "temporary_path",
     "torch_bytes",

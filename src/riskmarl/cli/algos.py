@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 
 from riskmarl.algos import ALGORITHMS, LearnerConfig
+from riskmarl.io import json_text
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
             }
             for name, a in ALGORITHMS.items()
         }
-        print(json.dumps(out, indent=2))
+        print(json_text(out))
         return 0
     fields = [f.name for f in dataclasses.fields(LearnerConfig)]
     short = {

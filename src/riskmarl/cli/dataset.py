@@ -24,6 +24,7 @@ from riskmarl.data.registry import (
 from riskmarl.envs import PRESETS, EnvConfig, resolve
 from riskmarl.envs.pz import spec_from_cli
 from riskmarl.errors import ConfigError
+from riskmarl.io import json_text
 from riskmarl.text import TEXT_LIMIT, memory_text, printable
 
 
@@ -158,7 +159,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def run_info(args: argparse.Namespace) -> int:
     card = dataset_card(load_dataset(args.file))
     if args.json:
-        print(json.dumps(_json_ready(card), indent=2, sort_keys=True))
+        print(json_text(_json_ready(card), sort_keys=True))
     else:
         print(format_card(card, title=str(args.file)))
     return 0
@@ -261,7 +262,7 @@ def run_list(args: argparse.Namespace) -> int:
     root = dataset_root()
     entries = list_datasets(root)
     if args.json:
-        print(json.dumps(_json_ready({"root": str(root), "datasets": entries}), indent=2, sort_keys=True))
+        print(json_text(_json_ready({"root": str(root), "datasets": entries}), sort_keys=True))
         return 0
     if not entries:
         print(
@@ -279,7 +280,7 @@ def _list_cache(args: argparse.Namespace) -> int:
     entries = list_cache(args.cache)
     folder = cache_folder(args.cache)
     if args.json:
-        print(json.dumps(_json_ready({"cache": str(folder), "entries": entries}), indent=2, sort_keys=True))
+        print(json_text(_json_ready({"cache": str(folder), "entries": entries}), sort_keys=True))
         return 0
     if not entries:
         print(f"no cache entries in {printable(folder, 4096)} (no <hash>/{CACHE_RECORD})")
@@ -325,11 +326,9 @@ LIST_LIMIT = 1000
 
 
 def _json_ready(value: Any) -> Any:
-    """NaN (no complete episode) as null, so that the output is strict JSON; strings longer than
-    TEXT_LIMIT and lists longer than LIST_LIMIT (from the file's metadata) cut, with a note of
-    their full length. ``json.dumps`` escapes control characters itself."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
+    """Strings longer than TEXT_LIMIT and lists longer than LIST_LIMIT (from the file's metadata)
+    cut, with a note of their full length (NaN becomes null in :func:`riskmarl.io.json_text`).
+    ``json.dumps`` escapes control characters itself."""
     if isinstance(value, str):
         return value if len(value) <= TEXT_LIMIT else f"{value[:TEXT_LIMIT]}... [cut, {len(value)} characters in all]"
     if isinstance(value, dict):

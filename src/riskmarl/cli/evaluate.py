@@ -21,7 +21,7 @@ from riskmarl.evaluate import (
     max_test_episodes,
     rollout,
 )
-from riskmarl.io import atomic_path
+from riskmarl.io import atomic_path, json_text
 from riskmarl.policy import POLICY_FORMAT, QPolicy, load_policy, read_format_tag
 from riskmarl.risk import RISK_FORMS
 from riskmarl.text import memory_text, printable
@@ -247,7 +247,7 @@ def run(args: argparse.Namespace) -> int:
     if dataset is not None:
         info["dataset"], info["dataset_worst"] = str(dataset), worst
     if args.json:
-        print(json.dumps({**info, **metrics, **tail}, indent=2, default=str))
+        print(json_text({**info, **metrics, **tail}))
         return 0
     shown = {
         "train_seed" if k == "seed" else k: v
@@ -312,7 +312,7 @@ def _run_pettingzoo(
         info["dataset"], info["dataset_worst"] = str(dataset), worst
     pz_keys = ("return_avg", "return_cvar", "violations_pct")
     if args.json:
-        print(json.dumps({**info, **{k: metrics[k] for k in pz_keys}, **tail}, indent=2, default=str))
+        print(json_text({**info, **{k: metrics[k] for k in pz_keys}, **tail}))
         return 0
     print(f"policy: {source} (env {spec.ref.text()}, {spec.n_agents} agents)")
     own = "its own measure" if policy.risk == own_risk else f"its own: {own_risk}"

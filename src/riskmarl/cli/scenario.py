@@ -20,7 +20,7 @@ from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.envs import EnvConfig, resolve
 from riskmarl.envs.presets import SCENARIO_SUFFIX, is_scenario_file, preset_and_overrides, scenario_toml
 from riskmarl.errors import ConfigError
-from riskmarl.io import atomic_write_text
+from riskmarl.io import atomic_write_text, json_text
 
 OVERRIDES_TITLE = "environment overrides (fields of EnvConfig; default: the value of the scenario NAME)"
 
@@ -112,7 +112,7 @@ def run_save(args: argparse.Namespace) -> int:
 def run_show(args: argparse.Namespace) -> int:
     env, preset, title = scenario_of(args)
     if args.json:
-        print(json.dumps(env.to_dict(), indent=2))
+        print(json_text(env.to_dict()))
     else:
         print(scenario_toml(env, preset, title), end="")
     return 0

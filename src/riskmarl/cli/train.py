@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 import warnings
@@ -15,6 +14,7 @@ from typing import Any
 from riskmarl.algos import ALGORITHMS, LearnerConfig, get_algorithm
 from riskmarl.cli.common import add_config_file
 from riskmarl.configs import add_config_arguments, overrides_from_args
+from riskmarl.io import json_text
 from riskmarl.learner import DivergenceWarning, TrainConfig, train
 from riskmarl.runfolder import CLI_OPTIONS, POLICY_FILE, refusals_name
 
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     with _divergence_warnings_as_lines(), refusals_name(CLI_OPTIONS):
         summary = train(config, args.out, resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary))
     else:
         print(summary_text(summary))
     return 0

@@ -37,6 +37,7 @@ import numpy as np
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import TEST_SEED
 from riskmarl.experiments.report import markdown_table
+from riskmarl.io import atomic_write_json
 from riskmarl.stats import estimate
 from riskmarl.validation import check_int
 
@@ -153,7 +154,7 @@ def _train_one(algo: str, seed: int, dataset: str, run_dir: str, profile: MpePro
         "eval_s": summary["eval_s_total"],
         "profile": asdict(profile),
     }
-    test_file.write_text(json.dumps(row, indent=2))
+    atomic_write_json(test_file, row, sort_keys=False)
     return row
 
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from riskmarl.evaluate import RETURN_SCALE, STUCK_KEY, TAIL_KEYS
 from riskmarl.experiments.cell import TAIL_ARRAYS_FILE, TAIL_FILE
+from riskmarl.io import number_or_nan
 from riskmarl.stats import Estimate, estimate
 
 #: The count of test episodes worse than the dataset's worst episode.
@@ -71,7 +72,7 @@ def read_tail(run_dir: Path, name: str = "") -> TailRecord | None:
         with np.load(npz_path) as data:
             returns = np.asarray(data["episode_returns"], dtype=np.float64)
             visits = np.asarray(data["visit_counts"], dtype=np.int64)
-        metrics = {key: float(info[key]) for key in TAIL_CVAR_KEYS}
+        metrics = {key: number_or_nan(info[key]) for key in TAIL_CVAR_KEYS}  # null: NaN when written
         for key in (WORSE_KEY, STUCK_KEY):
             metrics[key] = float(info[key]) if info.get(key) is not None else math.nan
         worst = None if info.get("dataset_worst") is None else float(info["dataset_worst"])
