@@ -1,13 +1,16 @@
 """The layering of docs/architecture.md is a check that can fail: the import-linter contract of
 pyproject.toml holds on the tree, and breaks on a copy of the package given an upward import, a
-lazy (function-level) upward import or an import cycle."""
+lazy (function-level) upward import or an import cycle. Every lazy import says why it is lazy."""
 
 from __future__ import annotations
 
+import ast
+import io
 import os
 import shutil
 import subprocess
 import sys
+import tokenize
 from pathlib import Path
 
 import pytest
@@ -69,3 +72,64 @@ def test_the_contract_breaks_on_an_upward_import(tmp_path: Path, module: str, ad
     done = lint(tmp_path / "src", config)
     assert done.returncode != 0, done.stdout
     assert "BROKEN" in done.stdout and reported in done.stdout, done.stdout
+
+
+def lazy_import_groups(source: str) -> list[tuple[int, int]]:
+    """``(first line, last line)`` of every run of consecutive import statements inside a function."""
+    groups: list[tuple[int, int]] = []
+
+    def walk(node: ast.AST, in_function: bool) -> None:
+        for name in ("body", "orelse", "finalbody", "handlers"):
+            statements = getattr(node, name, None)
+            if not isinstance(statements, list):
+                continue
+            run: list[int] | None = None
+            for stmt in statements:
+                if in_function and isinstance(stmt, ast.Import | ast.ImportFrom):
+                    end = stmt.end_lineno or stmt.lineno
+                    run = [run[0], end] if run else [stmt.lineno, end]
+                    continue
+                if run:
+                    groups.append((run[0], run[1]))
+                    run = None
+                walk(stmt, in_function or isinstance(stmt, ast.FunctionDef | ast.AsyncFunctionDef))
+            if run:
+                groups.append((run[0], run[1]))
+
+    walk(ast.parse(source), False)
+    return groups
+
+
+def uncommented_lazy_imports(source: str) -> list[int]:
+    """The first lines of the lazy import groups with no comment: none on their lines, and no comment
+    line right above them."""
+    comments = {
+        tok.start[0]: tok.line.strip().startswith("#")
+        for tok in tokenize.generate_tokens(io.StringIO(source).readline)
+        if tok.type == tokenize.COMMENT
+    }
+    return [
+        first
+        for first, last in lazy_import_groups(source)
+        if not any(line in comments for line in range(first, last + 1)) and not comments.get(first - 1)
+    ]
+
+
+def test_every_lazy_import_says_why() -> None:
+    missing = [
+        f"{path.relative_to(ROOT)}:{line}"
+        for path in sorted(PACKAGE.rglob("*.py"))
+        for line in uncommented_lazy_imports(path.read_text(encoding="utf-8"))
+    ]
+    assert not missing, f"lazy imports without a comment saying why: {missing}"
+
+
+def test_the_lazy_import_check_finds_one_without_a_reason() -> None:
+    source = (
+        "import os\n\n\n"
+        "def a():\n    import json\n\n    return json\n\n\n"
+        "def b():\n    # lazy: import cost\n    import torch\n    import numpy\n\n\n"
+        "def c():\n    if True:\n        from x import y  # lazy: optional dependency\n"
+    )
+    assert lazy_import_groups(source) == [(5, 5), (12, 13), (18, 18)]
+    assert uncommented_lazy_imports(source) == [5]

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import difflib
 import inspect
 import itertools
 import json
@@ -112,8 +113,6 @@ def parse_value(cls: type, name: str, text: str) -> Any:
     """Convert ``text`` to the type of field ``name`` of ``cls`` (for ``--set name=value``)."""
     hints = typing.get_type_hints(cls)
     if name not in hints:
-        import difflib
-
         close = difflib.get_close_matches(name, list(hints), n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise ConfigError(f"{name}: unknown field of {cls.__name__}{hint}")

@@ -375,6 +375,7 @@ def axis_label(metric: str) -> str:
 
 def curves_figure(curves: dict[str, list[GroupCurve]], band: str = "ci") -> Any:
     """One panel per metric (at most three side by side), one line and band per group; one legend."""
+    # lazy: plotting only (import cost of matplotlib)
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
@@ -431,6 +432,7 @@ def default_output(metrics: Sequence[str]) -> Path:
 
 def supported_formats() -> dict[str, str]:
     """The image formats matplotlib writes (suffix without the dot -> description)."""
+    # lazy: plotting only (import cost of matplotlib)
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -452,6 +454,7 @@ def check_output(out: str | os.PathLike[str]) -> Path:
 
 def save_figure(fig: Any, out: str | os.PathLike[str]) -> Path:
     """Write ``fig`` to ``out`` atomically (the format from its suffix; 150 dpi for raster images)."""
+    # lazy: plotting only (import cost of matplotlib)
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     out = check_output(out)

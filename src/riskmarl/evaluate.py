@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import torch
 
 from riskmarl.envs import EnvConfig, make_vector
 from riskmarl.errors import ConfigError
@@ -177,8 +178,6 @@ class Rollout:
 def torch_threads(n: int) -> Iterator[None]:
     """Run the block with ``n`` torch intra-op threads (0: leave torch's setting), then restore it
     (training and the risk frontier run on a fixed count, so that their numbers are reproducible)."""
-    import torch
-
     before = torch.get_num_threads()
     if n > 0:
         torch.set_num_threads(n)

@@ -198,6 +198,7 @@ def atomic_torch_save(obj: Any, path: PathLike) -> Path:
 
 def torch_bytes(obj: Any) -> bytes:
     """``torch.save(obj)`` into memory: the bytes of the file it would write."""
+    # lazy: import cost: torch only for torch files
     import torch
 
     buf = io.BytesIO()

@@ -322,6 +322,7 @@ def _optional_tensor(data: Any, name: str, dtype: torch.dtype) -> torch.Tensor |
 def validated_dataset(dataset: OfflineDataset | None, source: str) -> OfflineDataset:
     """``dataset`` validated once (:func:`riskmarl.data.dataset.validate_dataset`), or the file
     ``source`` loaded (and so validated) with :func:`riskmarl.data.load_dataset`."""
+    # lazy: import cost: h5py only when a dataset is read
     from riskmarl.data.dataset import OfflineDataset, load_dataset, validate_dataset
 
     if dataset is None:
@@ -1004,6 +1005,7 @@ def _summary(
 @contextmanager
 def _progress_bar(total: int, start: int, desc: str, progress: bool) -> Iterator[Any]:
     """A tqdm bar over the epochs (only on a terminal)."""
+    # lazy: import cost, only with a progress bar
     from tqdm.auto import tqdm
 
     bar = tqdm(

@@ -34,19 +34,17 @@ from __future__ import annotations
 import io
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import torch
 
 from riskmarl.envs.config import EnvConfig
+from riskmarl.envs.pz import PZEnvSpec
 from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.io import atomic_torch_save
 from riskmarl.nets import AgentMLP, BatchedLinear, ImplicitQuantileMLP, NetSpec, input_layer, make_net
 from riskmarl.risk import RiskMeasure, check_measure_fits, greedy_actions, head_weights, parse_risk
-
-if TYPE_CHECKING:
-    from riskmarl.envs.pz import PZEnvSpec
 
 POLICY_FORMAT = "riskmarl-policy"
 POLICY_VERSION = 1
@@ -385,8 +383,6 @@ def _env_entry(env: EnvConfig | PZEnvSpec) -> dict[str, Any]:
 def stored_env(blob: dict[str, Any]) -> EnvConfig | PZEnvSpec:
     """The environment of a policy file's or checkpoint's dict (``env`` or ``env_config``)."""
     if blob.get("env") is not None:
-        from riskmarl.envs.pz import PZEnvSpec
-
         return PZEnvSpec.from_dict(blob["env"])
     return EnvConfig.from_dict(blob["env_config"])
 

@@ -23,17 +23,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from riskmarl.envs.pz import PZEnvSpec, VectorEnv
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import CVAR_LEVEL, TEST_SEED, tail_metrics
 from riskmarl.risk import empirical_cvar
 from riskmarl.validation import check_int, check_seed
-
-if TYPE_CHECKING:
-    from riskmarl.envs.pz import PZEnvSpec
 
 #: ``act(obs [E, I, O], masks [E, I, A]) -> actions [E, I]``.
 MaskedActFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -98,8 +96,6 @@ def rollout_pz(
     violation_info: str | None = None,
 ) -> PZRollout:
     """Run ``episodes`` test episodes of ``act`` on ``spec``'s environment, all copies together."""
-    from riskmarl.envs.pz import VectorEnv
-
     check_int("episodes", episodes, 1)
     check_seed("seed", seed, episodes)
     if violation_info is not None and (not isinstance(violation_info, str) or not violation_info):

@@ -279,6 +279,7 @@ class TensorBoardLogger:
 
     def __init__(self, log_dir: Path, purge_step: int | None) -> None:
         try:
+            # lazy: optional dependency (the tensorboard extra)
             from torch.utils.tensorboard import SummaryWriter
         except ImportError:  # tensorboard is an optional dependency
             self.writer = None

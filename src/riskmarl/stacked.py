@@ -47,6 +47,7 @@ batch per run).
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import time
 from collections.abc import Sequence
@@ -99,8 +100,6 @@ def can_stack(config: TrainConfig) -> str | None:
 def stack_key(config: TrainConfig) -> str:
     """What stacked runs must share (see the module docstring), as a string: runs with equal keys
     stack."""
-    import json
-
     train = config.to_dict()
     for name in PER_RUN_TRAIN_FIELDS:
         train.pop(name, None)
@@ -298,6 +297,7 @@ def train_stacked(
     resumes = [resume] * len(configs) if isinstance(resume, bool) else list(resume)
     overwrites = [overwrite] * len(configs) if isinstance(overwrite, bool) else list(overwrite)
     if dataset is None:  # load and validate the shared file once
+        # lazy: import cost: h5py only when a dataset is read
         from riskmarl.data.dataset import load_dataset
 
         dataset = load_dataset(configs[0].dataset)

@@ -14,6 +14,7 @@ from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.data import BEHAVIOURS, behaviour_policy_path, collect_dataset, dataset_card, format_card, load_dataset
 from riskmarl.data.collect import DEFAULT_EPSILON, MAX_COLLECT_BYTES, max_collect_episodes
 from riskmarl.data.online_dqn import OnlineDQNConfig
+from riskmarl.data.pz_collect import collect_pz_dataset
 from riskmarl.data.registry import dataset_root, parse_name, registered_path
 from riskmarl.envs import EnvConfig, get_preset
 from riskmarl.envs.pz import EnvSpecError, spec_from_cli
@@ -205,8 +206,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_pz(args: argparse.Namespace) -> int:
     """``collect --env``: the behaviours of :mod:`riskmarl.data.pz_collect` in a PettingZoo env."""
-    from riskmarl.data.pz_collect import collect_pz_dataset
-
     if args.scenario != DEFAULT_SCENARIO or overrides_from_args(args, EnvConfig):
         raise ConfigError("--scenario/environment overrides: only for the UAV env; found them with --env")
     spec = spec_from_cli(args.env, args.env_kwargs)

@@ -381,6 +381,7 @@ def _config_values(
 
 
 def _is_run_record(data: Mapping[str, Any]) -> bool:
+    # lazy: import cost: torch only for this command, not for the parser
     from riskmarl.runfolder import RUN_FORMAT
 
     return data.get("format") == RUN_FORMAT

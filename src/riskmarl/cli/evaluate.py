@@ -23,6 +23,7 @@ from riskmarl.evaluate import (
 )
 from riskmarl.io import atomic_path, json_text
 from riskmarl.policy import POLICY_FORMAT, QPolicy, load_policy, read_format_tag
+from riskmarl.pz_evaluate import rollout_pz
 from riskmarl.risk import RISK_FORMS
 from riskmarl.text import memory_text, printable
 
@@ -139,6 +140,7 @@ def resolve_policy(path: str | Path) -> tuple[QPolicy, Path]:
     if tag == POLICY_FORMAT:
         return load_policy(p), p
     if tag == CHECKPOINT_TAG:
+        # lazy: import cost: torch only for this command, not for the parser
         from riskmarl.learner import policy_from_checkpoint
 
         return policy_from_checkpoint(p), p
@@ -284,8 +286,6 @@ def _run_pettingzoo(
 ) -> int:
     """``evaluate`` for a policy of a PettingZoo env (:mod:`riskmarl.pz_evaluate`): returns in the
     env's own units, ``--violation-info KEY`` for a violation rate."""
-    from riskmarl.pz_evaluate import rollout_pz
-
     spec = policy.env_spec
     assert spec is not None
     if overrides:
@@ -362,6 +362,7 @@ def dataset_worst(
 
     ``env_spec``: the PettingZoo env of the policy; a ``--dataset`` of another env (or a UAV one)
     is refused (:class:`~riskmarl.errors.DatasetError`), as is a PettingZoo dataset for a UAV policy."""
+    # lazy: import cost: h5py only when a dataset is read
     from riskmarl.data import load_dataset
     from riskmarl.data.card import worst_episode_return
 

@@ -43,6 +43,7 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    # lazy: import cost: the experiments only for this command
     from riskmarl.experiments.frontier import DEFAULT_MEASURES
 
     p = sub.add_parser(
@@ -106,6 +107,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
+    # lazy: import cost: torch only for this command, not for the parser
     from riskmarl.cli.evaluate import resolve_policy
     from riskmarl.experiments.frontier import (
         TABLE_COLUMNS,

@@ -46,6 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
+    # lazy: import cost: matplotlib only for this command
     from riskmarl.curves import (
         DEFAULT_METRIC,
         check_output,

@@ -4,6 +4,7 @@ published-code ablation), with a report."""
 from __future__ import annotations
 
 import argparse
+import shlex
 import textwrap
 from collections.abc import Callable
 
@@ -195,8 +196,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def command_line(args: argparse.Namespace, out: str) -> str:
     """The command as a user would type it again (for the report)."""
-    import shlex
-
     parts = ["riskmarl", "reproduce", args.experiment]
     if args.quick:
         parts.append("--quick")
@@ -215,6 +214,7 @@ def command_line(args: argparse.Namespace, out: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    # lazy: import cost: the experiments only for this command
     from riskmarl.experiments.reproduce import reproduce
 
     out = args.out or ("results/quick" if args.quick else "results/full")
@@ -249,6 +249,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_mpe(args: argparse.Namespace, out: str) -> int:
     """``reproduce mpe`` (:mod:`riskmarl.experiments.mpe`): local processes only."""
+    # lazy: import cost: the experiments only for this command
     from riskmarl.errors import ConfigError
     from riskmarl.experiments import mpe
 

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import shlex
 from typing import Any
 
 from riskmarl.cli.common import SCENARIO_HELP, add_config_file, add_scenario_arguments
 from riskmarl.configs import overrides_from_args
 from riskmarl.envs import EnvConfig
+from riskmarl.envs.presets import preset_and_overrides
 from riskmarl.errors import ConfigError
 
 HELP = """\
@@ -117,6 +120,7 @@ def add_backend_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def build_cells(args: argparse.Namespace) -> list[Any]:
+    # lazy: import cost: torch only for this command, not for the parser
     from riskmarl.algos import get_algorithm
     from riskmarl.experiments.cell import learner_classes
     from riskmarl.experiments.spec import BEHAVIOUR_ALGO, expand_grid, parse_seeds, parse_set_values, split_set
@@ -150,7 +154,7 @@ def sweep_scenario(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
     """The preset of the cells and the environment fields fixed for every cell: a scenario file's
     changes to its preset (but the fields swept with --set), then the environment flags (refused
     for a field that --set sweeps)."""
-    from riskmarl.envs.presets import preset_and_overrides
+    # lazy: import cost: the experiments only for this command
     from riskmarl.experiments.spec import split_set
 
     name, fixed = preset_and_overrides(args.scenario)
@@ -167,9 +171,6 @@ def sweep_scenario(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
 
 def command_line(args: argparse.Namespace) -> str:
     """The command as a user would type it again (recorded in DIR/sweep.json)."""
-    import json
-    import shlex
-
     parts = ["riskmarl", "sweep", "--algos", args.algos, "--seeds", args.seeds]
     for text in args.sets:
         parts += ["--set", text]
@@ -193,6 +194,7 @@ def command_line(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    # lazy: import cost: the experiments only for this command
     from riskmarl.experiments.sweep import run_sweep
 
     cells = build_cells(args)
@@ -213,6 +215,7 @@ def run(args: argparse.Namespace) -> int:
         f"table: {result.table_path}"
     )
     if args.summary:
+        # lazy: import cost: the experiments only for this command
         from riskmarl.experiments.summary import summarize
 
         _, text = summarize(args.out, cells=cells)

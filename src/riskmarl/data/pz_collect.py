@@ -50,6 +50,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
+import io
 import itertools
 import os
 import sys
@@ -75,7 +76,14 @@ from riskmarl.data.collect import (
     slice_metadata,
     slice_rows,
 )
-from riskmarl.data.dataset import FORMAT_NAME, FORMAT_VERSION, PZ_INFO_ARRAYS, OfflineDataset, save_dataset
+from riskmarl.data.dataset import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    PZ_INFO_ARRAYS,
+    OfflineDataset,
+    check_pz_env,
+    save_dataset,
+)
 from riskmarl.data.online_dqn import OnlineDQNConfig
 from riskmarl.envs.pz import (
     ActFn,
@@ -86,7 +94,7 @@ from riskmarl.envs.pz import (
     masked_random_actions,
     probe_env,
 )
-from riskmarl.errors import CheckpointError, ConfigError
+from riskmarl.errors import CheckpointError, ConfigError, DatasetError
 from riskmarl.nets import BatchedLinear, NetSpec
 from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
 from riskmarl.text import memory_text
@@ -449,8 +457,6 @@ def pz_policy_blob(net: PerAgentQNet, spec: PZEnvSpec, meta: dict[str, Any]) -> 
 
 
 def _blob_bytes(blob: dict[str, Any]) -> bytes:
-    import io
-
     buf = io.BytesIO()
     torch.save(blob, buf)
     return buf.getvalue()
@@ -461,10 +467,6 @@ def load_pz_policy(path: str | os.PathLike[str], spec: PZEnvSpec) -> ActFn:
     ``online-dqn`` saves, :func:`pz_policy_blob`), checked against ``spec``: the same env (import
     path, kwargs, package version) and network sizes. A fixed quantile head acts on the mean of its
     quantiles; an implicit head is refused. Any problem raises :class:`CheckpointError` (one line)."""
-    from riskmarl.data.dataset import check_pz_env
-    from riskmarl.envs.pz import PZEnvSpec as Spec
-    from riskmarl.errors import DatasetError
-
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such policy file")
@@ -479,7 +481,7 @@ def load_pz_policy(path: str | os.PathLike[str], spec: PZEnvSpec) -> ActFn:
             f"{path}: a policy of the UAV env (env_config); allowed: a policy of the PettingZoo env {spec.text()}"
         )
     try:
-        check_pz_env(str(path), Spec.from_dict(blob["env"]), spec)
+        check_pz_env(str(path), PZEnvSpec.from_dict(blob["env"]), spec)
         net_spec = NetSpec.from_dict(blob["net"])
         if net_spec.head != "fixed" or not net_spec.per_agent_obs:
             raise CheckpointError(

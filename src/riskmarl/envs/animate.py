@@ -267,6 +267,7 @@ def filmstrip_figure(
 # ====================================================================================== files
 def ffmpeg_available() -> bool:
     """Whether matplotlib finds the ``ffmpeg`` program (needed for .mp4)."""
+    # lazy: plotting only (import cost of matplotlib)
     from matplotlib import animation
 
     return bool(animation.writers.is_available("ffmpeg"))
@@ -310,6 +311,7 @@ def _suffixed_atomic(out: Path) -> Iterator[Path]:
 
 
 def _bar(total: int, progress: bool) -> Any:
+    # lazy: import cost, only with a progress bar
     from tqdm.auto import tqdm
 
     return tqdm(total=total, desc="render", unit="frame", disable=not progress or not sys.stderr.isatty(), leave=False)
@@ -325,6 +327,7 @@ def write_animation(
     """Every frame (steps 0 .. T) of each episode, one after the other, as ``out`` (.gif or .mp4):
     ``sum(T + 1)`` frames at ``fps`` frames per second, :data:`ANIMATION_INCHES` at
     :data:`ANIMATION_DPI`. The header names the episode (``title``, episode k of K, its seed)."""
+    # lazy: plotting only (import cost of matplotlib)
     from matplotlib.animation import FFMpegWriter, PillowWriter
 
     path = check_output(out)

@@ -310,6 +310,7 @@ class HumanViewer:
     non-interactive one (Agg) it draws the figure and returns (nothing is shown)."""
 
     def __init__(self, config: EnvConfig, fps: float) -> None:
+        # lazy: pyplot (a GUI backend) only when the window opens
         import matplotlib.pyplot as plt
 
         self._plt = plt

@@ -19,13 +19,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from riskmarl.envs.config import EnvConfig
+from riskmarl.envs.pz import PZEnvSpec
 from riskmarl.errors import ConfigError
-
-if TYPE_CHECKING:
-    from riskmarl.envs.config import EnvConfig
-    from riskmarl.envs.pz import PZEnvSpec
 
 #: The UAV world's returns are reported divided by this (the paper's figures and Table III).
 UAV_RETURN_SCALE = 1000.0
@@ -95,8 +93,6 @@ def uav_agents(n_uavs: int) -> tuple[str, ...]:
 def env_meta(env: EnvConfig | PZEnvSpec, violation_key: str | None = None) -> EnvMeta:
     """The :class:`EnvMeta` of a UAV scenario or a PettingZoo env spec. ``violation_key`` names a
     PettingZoo env's violation flag (an info key); for the UAV world it must be None or its own."""
-    from riskmarl.envs.config import EnvConfig
-
     if isinstance(env, EnvConfig):
         if violation_key not in (None, UAV_VIOLATION_KEY):
             raise ConfigError(
@@ -111,8 +107,6 @@ def env_meta(env: EnvConfig | PZEnvSpec, violation_key: str | None = None) -> En
             return_unit=f"/ {UAV_RETURN_SCALE:g}",
             violation_key=UAV_VIOLATION_KEY,
         )
-    from riskmarl.envs.pz import PZEnvSpec
-
     if isinstance(env, PZEnvSpec):
         return EnvMeta(kind="pettingzoo", name=env.ref.text(), agents=env.agents, violation_key=violation_key)
     raise ConfigError(f"env: {type(env).__name__} is not a UAV scenario or a PettingZoo env spec")

@@ -27,6 +27,7 @@ import numpy as np
 from riskmarl.configs import check_value, field_docs, read_config_file, toml_value
 from riskmarl.envs.config import MAX_GRID_SIZE, MAX_RISK_CELLS, Cell, EnvConfig, rectangle
 from riskmarl.errors import ConfigError
+from riskmarl.io import atomic_write_text
 
 # fmt: off
 #: The published 10 devices of the 2-UAV experiments, as (x, y) cells.
@@ -286,8 +287,6 @@ def _cells_lines(key: str, cells: list[list[int]]) -> list[str]:
 
 def write_scenario_file(path: str | os.PathLike[str], env: EnvConfig, name: str, title: str) -> Path:
     """Write :func:`scenario_toml` to ``path`` atomically; returns the path."""
-    from riskmarl.io import atomic_write_text
-
     target = Path(path)
     atomic_write_text(target, scenario_toml(env, name, title))
     return target

@@ -48,6 +48,7 @@ from typing import Any, Literal
 
 import numpy as np
 from gymnasium import spaces
+from pettingzoo import AECEnv
 
 from riskmarl.errors import ActionError, ConfigError, RiskmarlError
 from riskmarl.validation import check_int, check_seed
@@ -157,8 +158,6 @@ class EnvRef:
                 f"--env-kwargs: {json.dumps(self.kwargs, sort_keys=True)[:120]} rejected by {self.import_path} "
                 f"({_short(exc)})"
             ) from None
-        from pettingzoo import AECEnv
-
         if isinstance(env, AECEnv):
             raise EnvSpecError(
                 f"--env: {self.import_path} returned an AEC env ({type(env).__name__}); allowed: a ParallelEnv "

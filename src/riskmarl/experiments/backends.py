@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import ctypes
+import logging
 import multiprocessing
 import os
 import signal
@@ -51,8 +53,6 @@ def _set_parent_death_signal(sig: int) -> bool:
     if not sys.platform.startswith("linux"):
         return False
     try:
-        import ctypes
-
         libc = ctypes.CDLL(None, use_errno=True)
         return int(libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)) == 0
     except (OSError, AttributeError):
@@ -91,6 +91,7 @@ def init_worker() -> None:
     """Run once in every worker process: one thread for torch and for the BLAS / OpenMP pools."""
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = "1"
+    # lazy: import cost: torch only in the workers
     import torch
 
     torch.set_num_threads(1)
@@ -176,6 +177,7 @@ class LocalBackend:
 def import_ray() -> Any:
     """``import ray`` with a clear error when the optional extra is missing."""
     try:
+        # lazy: optional dependency (the ray extra)
         import ray
     except ImportError:
         raise ConfigError(
@@ -205,6 +207,7 @@ def loopback_ray() -> Iterator[None]:
     saved_env = os.environ.get(RAY_CLUSTER_ENV)
     constants: Any = None
     with contextlib.suppress(ImportError):
+        # lazy: optional dependency (the ray extra)
         from ray._private import ray_constants as constants
     saved_flag = getattr(constants, "ENABLE_RAY_CLUSTER", None)
     os.environ[RAY_CLUSTER_ENV] = "0"
@@ -231,8 +234,6 @@ class RayBackend:
         self._ray = ray
         self._owns_cluster = False
         if not ray.is_initialized():
-            import logging
-
             if address:
                 try:
                     ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)

@@ -75,10 +75,12 @@ PROGRESS_INTERVAL_S = 0.5
 def default_collect(env_config: EnvConfig, out: Path, **kwargs: Any) -> Path:
     """``riskmarl.data.collect_dataset`` (imported here so that the cache itself needs no torch);
     ``epsilon_decay_steps`` becomes the online DQN's ``OnlineDQNConfig``."""
+    # lazy: import cost: torch and h5py only where data is collected or read
     from riskmarl.data import collect_dataset
 
     decay = kwargs.pop("epsilon_decay_steps", None)
     if decay is not None:
+        # lazy: import cost: torch and h5py only where data is collected or read
         from riskmarl.data.online_dqn import OnlineDQNConfig
 
         kwargs["config"] = OnlineDQNConfig(epsilon_decay_steps=int(decay))
@@ -91,6 +93,7 @@ def file_lock(path: Path) -> Iterator[None]:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "a+") as handle:
         try:
+            # lazy: POSIX only
             import fcntl
         except ImportError:  # not POSIX: the temporary-folder rename still keeps files whole
             yield
@@ -302,6 +305,7 @@ def _cached_or_built(base: Path, key: str, build: Callable[[], None]) -> Path:
 def cut_from_experience(run_path: Path, out: Path, env_config: EnvConfig, data: DataParams) -> Path:
     """Write the dataset of ``data`` to ``out``, cut from the experience file ``run_path``
     (:func:`riskmarl.data.collect.cut_slice`), and copy the experience's behaviour policy beside it."""
+    # lazy: import cost: torch and h5py only where data is collected or read
     from riskmarl.data import behaviour_policy_path, load_dataset, save_dataset
     from riskmarl.data.collect import cut_slice
 
@@ -330,6 +334,7 @@ def ensure_dataset(
     def build() -> None:
         record: dict[str, Any] = {"env_config": env_config.to_dict(), "data": data.to_dict()}
         if shares_experience(data, collect):
+            # lazy: import cost: torch and h5py only where data is collected or read
             from riskmarl.data.collect import resolve_slice, slice_rows
 
             # Refuse a slice that does not fit before the run is collected for it.

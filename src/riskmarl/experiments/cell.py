@@ -101,6 +101,7 @@ TRAIN_FIELDS_SET_BY_SWEEP = LEARNER_KEYS_SET_BY_SWEEP
 
 def learner_classes() -> tuple[type, ...]:
     """The config classes whose fields are a cell's learner keys: TrainConfig, then LearnerConfig."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.algos import LearnerConfig
     from riskmarl.learner import TrainConfig
 
@@ -119,6 +120,7 @@ def learner_field_names() -> list[str]:
 def build_train_config(cell: CellSpec, dataset: Path) -> Any:
     """The cell's :class:`riskmarl.learner.TrainConfig`: its preset, the training seed, the
     dataset, and its learner overrides (TensorBoard off unless the cell turns it on)."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.learner import TrainConfig, train_config
 
     train_names = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -149,6 +151,7 @@ def validate_for_learner(cells: Sequence[CellSpec]) -> None:
 def validate_for_collector(cells: Sequence[CellSpec]) -> None:
     """Check, before any work, what riskmarl's dataset collector would refuse: the behaviour policy
     of every dataset and every dataset slice (``replay`` keeps only the whole run)."""
+    # lazy: import cost: torch and h5py only where data is collected or read
     from riskmarl.data import BEHAVIOURS, slice_rows
     from riskmarl.data.collect import resolve_slice
 
@@ -168,6 +171,7 @@ class LearnerTrainer:
     """riskmarl's learner (:func:`riskmarl.learner.train`) and evaluation (:mod:`riskmarl.evaluate`)."""
 
     def train(self, cell: CellSpec, dataset: Path, run_dir: Path, resume: bool) -> None:
+        # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
         from riskmarl.learner import train
 
         config = build_train_config(cell, dataset)
@@ -180,6 +184,7 @@ class LearnerTrainer:
         """Evaluate the behaviour policy saved beside ``dataset`` (Table III's online MA-DQN row)
         on the learner's test episodes; write ``config.json``, a one-row ``metrics.csv`` (epoch 0)
         and ``summary.json``."""
+        # lazy: import cost: torch and h5py only where data is collected or read
         from riskmarl.data import behaviour_policy_path
         from riskmarl.policy import load_policy
 
@@ -191,6 +196,7 @@ class LearnerTrainer:
 def evaluation_settings(cell: CellSpec) -> tuple[int, int]:
     """(test episodes, seed of test episode 0) of an evaluation cell: its learner keys
     ``eval_episodes`` / ``eval_seed``, else the learner's defaults."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.learner import TrainConfig
 
     defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
@@ -202,6 +208,7 @@ def evaluation_settings(cell: CellSpec) -> tuple[int, int]:
 def write_evaluation(cell: CellSpec, run_dir: Path, kind: str, act: Any, record: Mapping[str, Any]) -> None:
     """Evaluate ``act`` (a policy or an action function) on the cell's test episodes and write
     ``config.json``, a one-row ``metrics.csv`` (epoch 0) and ``summary.json``."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.evaluate import METRIC_KEYS, evaluate_policy
 
     episodes, eval_seed = evaluation_settings(cell)
@@ -243,6 +250,7 @@ def record_trajectory(cell: CellSpec, run_dir: Path) -> None:
     """The extra ``trajectory``: the first test episode of the run's final policy, with the UAVs'
     cells, as ``trajectory.npz`` (``positions [T + 1, I, 2]``, ``in_risk_region [T, I]``,
     ``actions [T, I]``)."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.evaluate import TEST_SEED, rollout
     from riskmarl.policy import load_policy
 
@@ -280,6 +288,7 @@ def tail_policy_path(cell: CellSpec, run_dir: Path) -> Path | None:
     if cell.kind == "train":
         path = run_dir / POLICY_FILE
     elif cell.kind == "behaviour":
+        # lazy: import cost: torch and h5py only where data is collected or read
         from riskmarl.data import behaviour_policy_path
 
         dataset = cached_cell_dataset(cell, run_dir)
@@ -294,6 +303,7 @@ def tail_policy_path(cell: CellSpec, run_dir: Path) -> Path | None:
 def dataset_worst_return(dataset: Path) -> float | None:
     """The return / 1000 of the worst complete episode of ``dataset``
     (:func:`riskmarl.data.card.worst_episode_return`); None for a dataset without a complete episode."""
+    # lazy: import cost: torch and h5py only where data is collected or read
     from riskmarl.data import load_dataset
     from riskmarl.data.card import worst_episode_return
 
@@ -304,6 +314,7 @@ def record_tail(cell: CellSpec, run_dir: Path) -> None:
     """The tail evaluation: one rollout of the cell's final policy (:func:`tail_policy_path`) on
     its test episodes with the UAVs' cells recorded, written as ``tail.npz`` and then
     ``tail.json`` (see the module docstring). The dataset must be in the sweep's cache."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.evaluate import rollout, visit_counts
     from riskmarl.policy import load_policy
 
@@ -342,6 +353,7 @@ def write_tail(
     ``visit_counts [grid, grid]``, the ``metrics`` and ``dataset_worst`` as scalars, NaN for
     none), then ``tail.json`` (the ``metrics``, ``dataset_worst``, ``episodes``, ``eval_seed``,
     ``policy``: the evaluated file's name), each atomically."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.evaluate import TAIL_LEVELS
 
     returns = np.asarray(episode_returns, dtype=np.float64)
@@ -367,6 +379,7 @@ def record_frontier(cell: CellSpec, run_dir: Path) -> None:
     :func:`~riskmarl.experiments.registry.frontier_episodes` test episodes from
     :data:`riskmarl.evaluate.TEST_SEED`; the rows (:data:`riskmarl.experiments.frontier.COLUMNS`, the run
     labelled ``runs/<cell name>``) go to ``frontier.csv``."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.evaluate import TEST_SEED
     from riskmarl.experiments.frontier import FrontierRun, run_frontier, write_frontier_csv
     from riskmarl.experiments.registry import FRONTIER_MEASURES, frontier_episodes
@@ -429,6 +442,7 @@ def try_lock(path: Path) -> Iterator[bool]:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "a+") as handle:
         try:
+            # lazy: POSIX only
             import fcntl
         except ImportError:
             yield True
@@ -525,6 +539,7 @@ def cell_stack_key(cell: CellSpec) -> str | None:
     """What a cell must share with others to train stacked with them (:mod:`riskmarl.stacked`):
     its dataset and its training config but for the seed and :data:`riskmarl.stacked.PER_RUN_FIELDS`; None for a
     cell that does not stack (not a training cell, or CFCQL's behaviour estimate)."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.stacked import can_stack, stack_key
 
     if cell.kind != "train":
@@ -573,6 +588,7 @@ def execute_group(
 
 def _train_group(cells: list[CellSpec], out: Path, collect: CollectFn | None) -> dict[str, dict[str, Any]]:
     """The stacked training of ``cells`` (locked, none finished) and their extras."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.stacked import StackedRunsFailed, train_stacked
 
     start = time.perf_counter()

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from riskmarl.envs.pz import spec_from_cli
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import TEST_SEED
 from riskmarl.experiments.report import markdown_table
@@ -79,8 +80,6 @@ QUICK_MPE = MpeProfile(
 
 
 def _spec() -> Any:
-    from riskmarl.envs.pz import spec_from_cli
-
     try:
         return spec_from_cli(MPE_ENV, json.dumps(MPE_KWARGS))
     except ConfigError as exc:
@@ -89,6 +88,7 @@ def _spec() -> Any:
 
 def _datasets(root: Path, profile: MpeProfile, progress: bool) -> tuple[Path, Path]:
     """The behaviour policy and the medium dataset (collected once; reused when present)."""
+    # lazy: import cost: torch and h5py only where data is collected or read
     from riskmarl.data.collect import behaviour_policy_path
     from riskmarl.data.pz_collect import collect_pz_dataset
 
@@ -127,6 +127,7 @@ def _datasets(root: Path, profile: MpeProfile, progress: bool) -> tuple[Path, Pa
 
 def _train_one(algo: str, seed: int, dataset: str, run_dir: str, profile: MpeProfile) -> dict[str, Any]:
     """One run (resumed when its folder holds one) and its final policy's test metrics."""
+    # lazy: import cost: torch only where a run trains
     from riskmarl.learner import train, train_config
     from riskmarl.policy import load_policy
     from riskmarl.pz_evaluate import rollout_pz
@@ -161,6 +162,7 @@ def _train_one(algo: str, seed: int, dataset: str, run_dir: str, profile: MpePro
 def _behaviour_rows(policy_file: Path, profile: MpeProfile) -> list[dict[str, Any]]:
     """The behaviour policy (epsilon-greedy, as it collected the data) on the same test episodes,
     one row per exploration seed."""
+    # lazy: import cost: torch and h5py only where data is collected or read
     from riskmarl.data.pz_collect import load_pz_policy
     from riskmarl.envs.pz import masked_random_actions
     from riskmarl.pz_evaluate import rollout_pz
@@ -215,6 +217,7 @@ def reproduce_mpe(
     rows: list[dict[str, Any]] = []
     bar = None
     if progress and sys.stderr.isatty():
+        # lazy: import cost, only with a progress bar
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(tasks), unit="run", desc="mpe", dynamic_ncols=True)
@@ -254,6 +257,7 @@ def table_rows(rows: list[dict[str, Any]]) -> list[list[str]]:
 
 
 def _write(root: Path, rows: list[dict[str, Any]], profile: MpeProfile, wall: float, medium: Path) -> dict[str, Any]:
+    # lazy: import cost: torch and h5py only where data is collected or read
     from riskmarl.data import load_dataset
     from riskmarl.data.card import dataset_card, format_card
 

@@ -612,6 +612,7 @@ def _filmstrip(ctx: Context, cell: CellSpec, data: Any, positions: np.ndarray) -
     """The filmstrip of a seed-0 cell's recorded episode (``trajectory.npz``), replayed from its
     recorded actions (:func:`riskmarl.envs.animate.replay`: the environment, not the policy, so no
     rollout), or why there is none."""
+    # lazy: plotting only: the filmstrips
     from riskmarl.envs.animate import default_steps, filmstrip_figure, replay
 
     label = _label(cell.algo)
@@ -644,6 +645,7 @@ def _filmstrip(ctx: Context, cell: CellSpec, data: Any, positions: np.ndarray) -
 def render_trajectories(ctx: Context) -> Rendered:
     """Fig. 6: the first test episode of the seed-0 policies, as their cells recorded it
     (``trajectory.npz``), and the same episodes as filmstrips (one per algorithm)."""
+    # lazy: import cost: the rollout code only for this section
     from riskmarl.evaluate import TEST_SEED
 
     s = ctx.exp.settings(ctx.profile)[0]

@@ -19,6 +19,7 @@ Each cell's run folder is named by its parameters, e.g.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import itertools
 import json
@@ -27,6 +28,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from riskmarl import __version__
 from riskmarl.configs import parse_value
 from riskmarl.envs import EnvConfig, resolve
 from riskmarl.errors import ConfigError
@@ -260,7 +262,8 @@ def dataset_key(env_config: EnvConfig, data: DataParams, version: str | None = N
     (:data:`riskmarl.data.online_dqn.PROCEDURE_VERSION`): data of another procedure never
     matches. Same key -> one file."""
     if version is None:
-        from riskmarl import __version__ as version
+        version = __version__
+    # lazy: import cost: the data package (torch, h5py) only to name a dataset
     from riskmarl.data.online_dqn import PROCEDURE_VERSION
 
     payload = {
@@ -296,7 +299,8 @@ def experience_key(env_config: EnvConfig, data: DataParams, version: str | None 
     package version and the dataset format version. Datasets that differ only in ``fraction`` /
     ``start`` have one experience key."""
     if version is None:
-        from riskmarl import __version__ as version
+        version = __version__
+    # lazy: import cost: the data package (torch, h5py) only to name a dataset
     from riskmarl.data.dataset import FORMAT_VERSION
     from riskmarl.data.online_dqn import PROCEDURE_VERSION
 
@@ -371,7 +375,6 @@ def classify_key(key: str, learner_classes: Sequence[type] = ()) -> Literal["env
             f"--set {key}: the key is a field of several configs ({', '.join(groups)}); "
             f"allowed: write {' or '.join(g + '.' + key for g in groups)}"
         )
-    import difflib
 
     known = [*ENV_KEYS, *DATA_KEYS, *learner_keys]
     close = difflib.get_close_matches(key, known, n=1)

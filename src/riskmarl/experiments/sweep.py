@@ -54,6 +54,7 @@ from riskmarl.experiments.cache import (
     shares_experience,
 )
 from riskmarl.experiments.cell import (
+    CELL_FILE,
     CELL_STATUS_FILE,
     Trainer,
     cell_row,
@@ -461,6 +462,7 @@ def format_duration(seconds: float) -> str:
 def _progress_bar(total: int, initial: int, progress: bool) -> Any:
     if not progress:
         return None
+    # lazy: import cost, only with a progress bar
     from tqdm import tqdm
 
     if not sys.stderr.isatty():
@@ -527,8 +529,6 @@ def read_csv(path: str | os.PathLike[str]) -> list[dict[str, str]]:
 
 def load_sweep_cells(out: str | os.PathLike[str]) -> list[CellSpec]:
     """Every cell with a folder under ``out/runs`` (from its ``cell.json``), sorted by name."""
-    from riskmarl.experiments.cell import CELL_FILE
-
     cells = []
     for path in sorted((Path(out) / "runs").glob(f"*/{CELL_FILE}")):
         try:
