@@ -17,7 +17,7 @@ metric with one line per *group* of runs:
 - **Lines and bands.** The line is the mean over the group's runs, up to the last epoch they all
   have. The band (``band="ci"``, the default) is the pointwise 95 % percentile-bootstrap interval
   of that mean, the seeds resampled jointly over epochs
-  (:func:`riskmarl.experiments.aggregate.bootstrap_band`), or (``band="range"``) the minimum and
+  (:func:`riskmarl.stats.bootstrap_band`), or (``band="range"``) the minimum and
   maximum over the runs. A group of one run has no band. Groups whose runs have one row each (a
   sweep's behaviour or idle cells, evaluated once at epoch 0) are drawn as a dotted horizontal
   line across the panel.
@@ -48,6 +48,7 @@ import numpy as np
 
 from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.io import atomic_path, is_temporary, read_metrics_csv
+from riskmarl.stats import bootstrap_band
 
 METRICS_FILE = "metrics.csv"
 CONFIG_FILE = "config.json"
@@ -330,8 +331,6 @@ def group_runs(runs: Sequence[Run]) -> list[tuple[str, list[Run]]]:
 def group_curve(label: str, runs: Sequence[Run], metric: str, band: str = "ci") -> GroupCurve:
     """The mean of ``metric`` over ``runs`` per epoch, up to the last epoch they all have, with the
     band (``ci``: 95 % bootstrap interval of the mean; ``range``: min-max)."""
-    from riskmarl.experiments.aggregate import bootstrap_band
-
     if band not in BANDS:
         raise ConfigError(f"band: {band!r} is not a band; allowed: {', '.join(BANDS)}")
     length = min(len(r.rows) for r in runs)
@@ -391,6 +390,7 @@ def axis_label(metric: str, unit: str = PAPER_UNIT) -> str:
 def run_env_meta(run_dir: Path) -> Any:
     """The :class:`riskmarl.envs.meta.EnvMeta` of a run folder's env, from its ``config.json``
     (``env_config``: a UAV scenario; ``env``: a PettingZoo spec); None if it names neither."""
+    # lazy: import cost: gymnasium and PettingZoo only where an env is built
     from riskmarl.envs import EnvConfig
     from riskmarl.envs.meta import env_meta
     from riskmarl.envs.pz import PZEnvSpec
@@ -418,6 +418,7 @@ def return_unit(runs: Iterable[Path]) -> str:
 
 def curves_figure(curves: dict[str, list[GroupCurve]], band: str = "ci") -> Any:
     """One panel per metric (at most three side by side), one line and band per group; one legend."""
+    # lazy: plotting only (import cost of matplotlib)
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
@@ -474,6 +475,7 @@ def default_output(metrics: Sequence[str]) -> Path:
 
 def supported_formats() -> dict[str, str]:
     """The image formats matplotlib writes (suffix without the dot -> description)."""
+    # lazy: plotting only (import cost of matplotlib)
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -495,6 +497,7 @@ def check_output(out: str | os.PathLike[str]) -> Path:
 
 def save_figure(fig: Any, out: str | os.PathLike[str]) -> Path:
     """Write ``fig`` to ``out`` atomically (the format from its suffix; 150 dpi for raster images)."""
+    # lazy: plotting only (import cost of matplotlib)
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     out = check_output(out)

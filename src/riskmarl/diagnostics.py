@@ -100,6 +100,7 @@ def joint_values(learner: OfflineLearner, data: Transitions, actions: torch.Tens
     """``Z [T, N]``: the joint value (module docstring) of ``actions [T, I]`` (default: the data's own)
     at the data's observations, per quantile (fixed head: its N quantiles at :attr:`learner.taus`;
     implicit head: :data:`IMPLICIT_FRACTIONS` midpoints), float64, sorted along N."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.losses import action_values
 
     acts = data.actions if actions is None else actions
@@ -212,6 +213,7 @@ def bellman_iterations(updates: int, target_tau: float) -> float:
 def learner_from_run(run_dir: str | os.PathLike[str], dataset: OfflineDataset) -> tuple[OfflineLearner, TrainConfig]:
     """The learner of a run folder at its last checkpoint (``checkpoints/last.pt``), built for the
     env of ``dataset``, and the run's training config; a missing or foreign file is one line."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.learner import OfflineLearner, TrainConfig
     from riskmarl.runfolder import CHECKPOINTS_DIR, CONFIG_FILE, LAST_FILE, RUN_FORMAT, load_checkpoint
 
@@ -254,6 +256,7 @@ def risk_flags(dataset: OfflineDataset) -> np.ndarray | None:
 def diagnose(learner: OfflineLearner, dataset: OfflineDataset, gamma: float | None = None) -> dict[str, Any]:
     """Every check of the module docstring for ``learner`` on ``dataset``, as plain values (strict
     JSON: NaN becomes None)."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.learner import transitions_from
 
     cfg = learner.config

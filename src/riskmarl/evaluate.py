@@ -41,6 +41,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
+import torch
 
 from riskmarl.envs import record
 from riskmarl.envs.batch import BatchEnv, Seeds, episode_size, make_batch_env
@@ -51,6 +52,7 @@ from riskmarl.errors import ConfigError
 from riskmarl.nets import AgentMLP, ImplicitQuantileMLP
 from riskmarl.policy import GreedyActor, QPolicy
 from riskmarl.risk import empirical_cvar
+from riskmarl.text import memory_text
 from riskmarl.validation import check_int, check_seed
 
 #: An environment reports and rollouts run on: a UAV scenario or a PettingZoo env spec.
@@ -78,16 +80,6 @@ MAX_ROLLOUT_BYTES = 2 * 2**30
 #: Hidden width assumed for an actor given as a plain callable (the published networks' 256).
 DEFAULT_WIDTH = 256
 
-
-
-def memory_text(n_bytes: float) -> str:
-    """``n_bytes`` in readable units (``"1.5 GiB"``)."""
-    value = float(n_bytes)
-    for unit in ("bytes", "KiB", "MiB", "GiB", "TiB", "PiB"):
-        if value < 1024 or unit == "PiB":
-            return f"{value:.0f} {unit}" if unit == "bytes" else f"{value:.3g} {unit}"
-        value /= 1024
-    raise AssertionError("unreachable")
 
 
 def episode_bytes(env: Env, record_positions: bool = False, width: int = DEFAULT_WIDTH) -> int | None:
@@ -166,8 +158,6 @@ class Rollout(Recording):
 def torch_threads(n: int) -> Iterator[None]:
     """Run the block with ``n`` torch intra-op threads (0: leave torch's setting), then restore it
     (training and the risk frontier run on a fixed count, so that their numbers are reproducible)."""
-    import torch
-
     before = torch.get_num_threads()
     if n > 0:
         torch.set_num_threads(n)
@@ -348,7 +338,6 @@ __all__ = [
     "episode_bytes",
     "evaluate_policy",
     "max_test_episodes",
-    "memory_text",
     "record_episodes",
     "rollout",
     "rollout_many",

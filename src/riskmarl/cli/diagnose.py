@@ -36,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.data.dataset import load_dataset
 
     dataset = load_dataset(args.dataset)

@@ -11,7 +11,6 @@ import numpy as np
 
 from riskmarl.cli.common import override_report, print_overrides
 from riskmarl.configs import add_config_arguments, overrides_from_args
-from riskmarl.data.dataset import printable
 from riskmarl.envs import EnvConfig, get_preset
 from riskmarl.envs.batch import episode_size
 from riskmarl.envs.meta import env_meta
@@ -21,12 +20,12 @@ from riskmarl.evaluate import (
     TAIL_LEVELS,
     TEST_SEED,
     max_test_episodes,
-    memory_text,
     rollout,
 )
-from riskmarl.io import atomic_path
+from riskmarl.io import atomic_path, json_text
 from riskmarl.policy import POLICY_FORMAT, QPolicy, load_policy, read_format_tag
 from riskmarl.risk import RISK_FORMS
+from riskmarl.text import memory_text, printable
 
 if TYPE_CHECKING:
     from riskmarl.envs.pz import PZEnvSpec
@@ -141,6 +140,7 @@ def resolve_policy(path: str | Path) -> tuple[QPolicy, Path]:
     if tag == POLICY_FORMAT:
         return load_policy(p), p
     if tag == CHECKPOINT_TAG:
+        # lazy: import cost: torch only for this command, not for the parser
         from riskmarl.learner import policy_from_checkpoint
 
         return policy_from_checkpoint(p), p
@@ -279,7 +279,7 @@ def run(args: argparse.Namespace) -> int:
     if dataset is not None:
         info["dataset"], info["dataset_worst"] = str(dataset), worst
     if args.json:
-        print(json.dumps({**info, **metrics, **tail}, indent=2, default=str))
+        print(json_text({**info, **metrics, **tail}))
         return 0
     shown = {
         "train_seed" if k == "seed" else k: v
@@ -338,6 +338,7 @@ def dataset_worst(
 
     ``env_spec``: the PettingZoo env of the policy; a ``--dataset`` of another env (or a UAV one)
     is refused (:class:`~riskmarl.errors.DatasetError`), as is a PettingZoo dataset for a UAV policy."""
+    # lazy: import cost: h5py only when a dataset is read
     from riskmarl.data import load_dataset
     from riskmarl.data.card import worst_episode_return
 

@@ -7,8 +7,9 @@ import time
 from pathlib import Path
 
 from riskmarl.errors import ConfigError
-from riskmarl.evaluate import MAX_ROLLOUT_BYTES, TEST_SEED, memory_text
+from riskmarl.evaluate import MAX_ROLLOUT_BYTES, TEST_SEED
 from riskmarl.risk import RISK_FORMS, parse_risk_list
+from riskmarl.text import memory_text
 
 HELP = """\
 what it does:
@@ -42,7 +43,8 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    from riskmarl.frontier import DEFAULT_MEASURES
+    # lazy: import cost: the experiments only for this command
+    from riskmarl.experiments.frontier import DEFAULT_MEASURES
 
     p = sub.add_parser(
         "frontier",
@@ -105,9 +107,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
+    # lazy: import cost: torch only for this command, not for the parser
     from riskmarl.cli.evaluate import resolve_policy
-    from riskmarl.experiments.report import markdown_table
-    from riskmarl.frontier import (
+    from riskmarl.experiments.frontier import (
         TABLE_COLUMNS,
         FrontierRun,
         Role,
@@ -116,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
         summary_table,
         write_frontier,
     )
+    from riskmarl.experiments.report import markdown_table
     from riskmarl.io import file_sha256
 
     measures = parse_risk_list(args.risk)

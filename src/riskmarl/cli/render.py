@@ -6,10 +6,8 @@ import argparse
 from pathlib import Path
 
 from riskmarl.cli.evaluate import resolve_policy
-from riskmarl.data.dataset import printable
 from riskmarl.envs.animate import (
     ANIMATION_DPI,
-    ANIMATION_INCHES,
     DEFAULT_FILMSTRIP_FRAMES,
     DEFAULT_FPS,
     FILMSTRIP_DPI,
@@ -23,9 +21,11 @@ from riskmarl.envs.animate import (
     write_animation,
     write_filmstrip,
 )
+from riskmarl.envs.frames import ANIMATION_INCHES
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import TEST_SEED
 from riskmarl.experiments.groups import paper_name
+from riskmarl.text import printable
 from riskmarl.validation import check_int, check_seed
 
 

@@ -4,12 +4,14 @@ published-code ablation), with a report."""
 from __future__ import annotations
 
 import argparse
+import shlex
 import textwrap
 from collections.abc import Callable
 
 from riskmarl.cli.common import add_config_file
 from riskmarl.cli.sweep import add_backend_arguments
 from riskmarl.data.online_dqn import OnlineDQNConfig
+from riskmarl.errors import ConfigError
 from riskmarl.experiments.registry import (
     EXPERIMENT_DEFS,
     EXPERIMENTS,
@@ -195,8 +197,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def command_line(args: argparse.Namespace, out: str) -> str:
     """The command as a user would type it again (for the report)."""
-    import shlex
-
     parts = ["riskmarl", "reproduce", args.experiment]
     if args.quick:
         parts.append("--quick")
@@ -215,6 +215,7 @@ def command_line(args: argparse.Namespace, out: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    # lazy: import cost: the experiments only for this command
     from riskmarl.experiments.reproduce import reproduce
 
     out = args.out or ("results/quick" if args.quick else "results/full")
@@ -250,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_mpe(args: argparse.Namespace, out: str) -> int:
     """``reproduce mpe`` (:func:`riskmarl.experiments.reproduce.reproduce_mpe`): the registry's mpe
     cells as one sweep on the local pool."""
-    from riskmarl.errors import ConfigError
+    # lazy: import cost: the experiments only for this command
     from riskmarl.experiments.reproduce import reproduce_mpe
 
     if args.backend != "local":

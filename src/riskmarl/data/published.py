@@ -56,7 +56,6 @@ from riskmarl.data.dataset import (
     FORMAT_VERSION,
     OfflineDataset,
     arrays_sha256,
-    printable,
     validate_dataset,
 )
 from riskmarl.envs import EnvConfig, resolve
@@ -64,6 +63,7 @@ from riskmarl.envs.config import N_DIRECTIONS
 from riskmarl.envs.dynamics import Transition, UAVTables, transition, with_risk_events
 from riskmarl.errors import ConfigError, DatasetError
 from riskmarl.io import file_sha256
+from riskmarl.text import printable
 
 ImportFormat = Literal["published-csv"]
 IMPORT_FORMATS: tuple[str, ...] = get_args(ImportFormat)

@@ -148,6 +148,7 @@ class UAVBatchEnv:
     shared_obs = True
 
     def __init__(self, config: EnvConfig, num_envs: int = 1) -> None:
+        # lazy: import cost: each env kind's module (gymnasium, PettingZoo) only when that kind is built
         from riskmarl.envs.uav import VectorUAVEnv
 
         self.config = config
@@ -217,6 +218,7 @@ class PZBatchEnv:
     step_metrics: tuple[StepMetric, ...] = ()
 
     def __init__(self, spec: PZEnvSpec, num_envs: int = 1, violation_key: str | None = None) -> None:
+        # lazy: import cost: each env kind's module (gymnasium, PettingZoo) only when that kind is built
         from riskmarl.envs.pz import VectorEnv
 
         self.meta = env_meta(spec, violation_key)
@@ -269,6 +271,7 @@ def make_batch_env(env: EnvConfig | PZEnvSpec, num_envs: int = 1, violation_key:
     """``num_envs`` copies of ``env`` (a UAV scenario or a PettingZoo env spec) as a :class:`BatchEnv`.
     ``violation_key`` names a PettingZoo env's violation flag (an info key); for the UAV world it
     must be None or its own (:func:`~riskmarl.envs.meta.env_meta`)."""
+    # lazy: import cost: each env kind's module (gymnasium, PettingZoo) only when that kind is built
     from riskmarl.envs.pz import PZEnvSpec
 
     if isinstance(env, EnvConfig):
@@ -300,6 +303,7 @@ def episode_size(env: EnvConfig | PZEnvSpec) -> EpisodeSize:
     """The :class:`EpisodeSize` of ``env``. The UAV world: its episode length, four float metrics
     and one per-agent flag (:data:`UAV_STEP_KEYS`), and its state: cells (three copies), AoI
     (two), six float32 observations and sixteen counters."""
+    # lazy: import cost: each env kind's module (gymnasium, PettingZoo) only when that kind is built
     from riskmarl.envs.pz import PZEnvSpec
 
     if isinstance(env, EnvConfig):

@@ -84,13 +84,16 @@ def default_collect(env_config: EnvConfig | PZEnvSpec, out: Path, **kwargs: Any)
     ``epsilon_decay_steps`` becomes the online DQN's ``OnlineDQNConfig``."""
     decay = kwargs.pop("epsilon_decay_steps", None)
     if decay is not None:
+        # lazy: import cost: torch and h5py only where data is collected or read
         from riskmarl.data.online_dqn import OnlineDQNConfig
 
         kwargs["config"] = OnlineDQNConfig(epsilon_decay_steps=int(decay))
     if isinstance(env_config, EnvConfig):
+        # lazy: import cost: torch and h5py only where this runs, not at start-up
         from riskmarl.data import collect_dataset
 
         return Path(collect_dataset(env_config, out, **kwargs))
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.data.pz_collect import collect_pz_dataset
 
     return Path(collect_pz_dataset(env_config, out, **kwargs))
@@ -102,6 +105,7 @@ def file_lock(path: Path) -> Iterator[None]:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "a+") as handle:
         try:
+            # lazy: POSIX only
             import fcntl
         except ImportError:  # not POSIX: the temporary-folder rename still keeps files whole
             yield
@@ -321,6 +325,7 @@ def _cached_or_built(base: Path, key: str, build: Callable[[], None]) -> Path:
 def cut_from_experience(run_path: Path, out: Path, env_config: EnvConfig, data: DataParams) -> Path:
     """Write the dataset of ``data`` to ``out``, cut from the experience file ``run_path``
     (:func:`riskmarl.data.collect.cut_slice`), and copy the experience's behaviour policy beside it."""
+    # lazy: import cost: torch and h5py only where data is collected or read
     from riskmarl.data import behaviour_policy_path, load_dataset, save_dataset
     from riskmarl.data.collect import cut_slice
 
@@ -349,6 +354,7 @@ def ensure_dataset(
     def build() -> None:
         record: dict[str, Any] = {**env_record(env_config), "data": data.to_dict()}
         if isinstance(env_config, EnvConfig) and shares_experience(data, collect, env_config):
+            # lazy: import cost: torch and h5py only where this runs, not at start-up
             from riskmarl.data.collect import resolve_slice, slice_rows
 
             # Refuse a slice that does not fit before the run is collected for it.

@@ -97,6 +97,7 @@ TRAIN_FIELDS_SET_BY_SWEEP = LEARNER_KEYS_SET_BY_SWEEP
 
 def learner_classes() -> tuple[type, ...]:
     """The config classes whose fields are a cell's learner keys: TrainConfig, then LearnerConfig."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.algos import LearnerConfig
     from riskmarl.learner import TrainConfig
 
@@ -115,6 +116,7 @@ def learner_field_names() -> list[str]:
 def build_train_config(cell: CellSpec, dataset: Path) -> Any:
     """The cell's :class:`riskmarl.learner.TrainConfig`: its preset, the training seed, the
     dataset, and its learner overrides (TensorBoard off unless the cell turns it on)."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.learner import TrainConfig, train_config
 
     train_names = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -145,6 +147,7 @@ def validate_for_learner(cells: Sequence[CellSpec]) -> None:
 def validate_for_collector(cells: Sequence[CellSpec]) -> None:
     """Check, before any work, what riskmarl's dataset collector would refuse: the behaviour policy
     of every dataset and every dataset slice (``replay`` keeps only the whole run)."""
+    # lazy: import cost: torch and h5py only where data is collected or read
     from riskmarl.data import BEHAVIOURS, slice_rows
     from riskmarl.data.collect import resolve_slice
 
@@ -166,6 +169,7 @@ class LearnerTrainer:
     """riskmarl's learner (:func:`riskmarl.learner.train`) and evaluation (:mod:`riskmarl.evaluate`)."""
 
     def train(self, cell: CellSpec, dataset: Path, run_dir: Path, resume: bool) -> None:
+        # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
         from riskmarl.learner import train
 
         config = build_train_config(cell, dataset)
@@ -212,6 +216,7 @@ def try_lock(path: Path) -> Iterator[bool]:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "a+") as handle:
         try:
+            # lazy: POSIX only
             import fcntl
         except ImportError:
             yield True
@@ -308,6 +313,7 @@ def cell_stack_key(cell: CellSpec) -> str | None:
     """What a cell must share with others to train stacked with them (:mod:`riskmarl.stacked`):
     its dataset and its training config but for the seed and :data:`riskmarl.stacked.PER_RUN_FIELDS`; None for a
     cell that does not stack (not a training cell, or CFCQL's behaviour estimate)."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.stacked import can_stack, stack_key
 
     if cell.kind != "train":
@@ -359,6 +365,7 @@ def execute_group(
 
 def _train_group(cells: list[CellSpec], out: Path, collect: CollectFn | None) -> dict[str, dict[str, Any]]:
     """The stacked training of ``cells`` (locked, none finished) and their extras."""
+    # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.stacked import StackedRunsFailed, train_stacked
 
     start = time.perf_counter()

@@ -15,18 +15,26 @@ import functools
 import hashlib
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
+from riskmarl import __version__
 from riskmarl.envs import EnvConfig
+
+
+class DataParams(Protocol):
+    """What a key reads of a cell's collection parameters (:class:`riskmarl.experiments.spec.DataParams`,
+    named structurally here so that this module stays below :mod:`~riskmarl.experiments.spec`)."""
+
+    def to_dict(self) -> dict[str, Any]: ...
 
 if TYPE_CHECKING:
     from riskmarl.envs.pz import PZEnvSpec
-    from riskmarl.experiments.spec import DataParams
 
 
 @functools.lru_cache(maxsize=32)
 def probed_env(ref_json: str) -> PZEnvSpec:
     """The spec of the PettingZoo env of ``ref_json`` (``EnvRef.to_dict()`` as JSON, sorted keys), probed once."""
+    # lazy: import cost: gymnasium and PettingZoo only where an env is built
     from riskmarl.envs.pz import EnvRef, probe_env
 
     return probe_env(EnvRef.from_dict(json.loads(ref_json)))
@@ -34,6 +42,7 @@ def probed_env(ref_json: str) -> PZEnvSpec:
 
 @functools.lru_cache(maxsize=32)
 def _dataset_env_at(path: str, stamp: tuple[int, int]) -> EnvConfig | PZEnvSpec:
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.data import load_dataset
 
     data = load_dataset(path)
@@ -57,6 +66,7 @@ def env_from_record(record: dict[str, Any]) -> EnvConfig | PZEnvSpec:
     """The env of :func:`env_record`."""
     if "env_config" in record:
         return EnvConfig.from_dict(record["env_config"])
+    # lazy: import cost: gymnasium and PettingZoo only where an env is built
     from riskmarl.envs.pz import PZEnvSpec
 
     return PZEnvSpec.from_dict(record["env"])
@@ -80,7 +90,8 @@ def dataset_key(env_config: EnvConfig | PZEnvSpec, data: DataParams, version: st
     (:data:`riskmarl.data.online_dqn.PROCEDURE_VERSION`): data of another procedure never
     matches. Same key -> one file."""
     if version is None:
-        from riskmarl import __version__ as version
+        version = __version__
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.data.online_dqn import PROCEDURE_VERSION
 
     payload = {
@@ -116,7 +127,8 @@ def experience_key(env_config: EnvConfig | PZEnvSpec, data: DataParams, version:
     package version and the dataset format version. Datasets that differ only in ``fraction`` /
     ``start`` have one experience key."""
     if version is None:
-        from riskmarl import __version__ as version
+        version = __version__
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.data.dataset import FORMAT_VERSION
     from riskmarl.data.online_dqn import PROCEDURE_VERSION
 

@@ -37,6 +37,7 @@ Every file is written through :mod:`riskmarl.io` (atomically).
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
 from collections.abc import Callable, Mapping
@@ -81,6 +82,7 @@ def evaluate_env(act: Any, env: EnvConfig | PZEnvSpec, episodes: int, seed: int)
     """The test metrics of ``act`` on ``episodes`` test episodes of ``env`` from ``seed``
     (:func:`riskmarl.evaluate.evaluate_policy`, on any env: ``act(obs)`` for the UAV world,
     ``act(obs, mask)`` for a PettingZoo env; violations only where the env defines them)."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.evaluate import evaluate_policy
 
     return evaluate_policy(act, env, episodes, seed)
@@ -97,6 +99,7 @@ def behaviour_policy_of(dataset: Path) -> Path:
     (:func:`riskmarl.data.behaviour_policy_path`), else the file its metadata names
     (``behaviour.policy_file``, e.g. the online DQN's policy that a ``medium`` dataset was rolled
     out with) in the dataset's folder."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.data import behaviour_policy_path, load_dataset
 
     path = Path(behaviour_policy_path(dataset))
@@ -111,6 +114,7 @@ def behaviour_policy_of(dataset: Path) -> Path:
 def behaviour_actor(cell: CellSpec, dataset: Path) -> tuple[Any, dict[str, Any]]:
     """The behaviour that collected ``dataset`` as an actor of the cell's env, and what the
     cell's files record of it (module docstring)."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.policy import load_policy
 
     policy_path = behaviour_policy_of(dataset)
@@ -118,6 +122,7 @@ def behaviour_actor(cell: CellSpec, dataset: Path) -> tuple[Any, dict[str, Any]]
     env = cell.env_spec()
     if isinstance(env, EnvConfig):
         return load_policy(policy_path), record
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.data import load_dataset
     from riskmarl.data.pz_collect import load_pz_policy
     from riskmarl.envs.pz import masked_random_actions
@@ -136,6 +141,7 @@ def behaviour_actor(cell: CellSpec, dataset: Path) -> tuple[Any, dict[str, Any]]
 def evaluation_settings(cell: CellSpec) -> tuple[int, int]:
     """(test episodes, seed of test episode 0) of an evaluation cell: its learner keys
     ``eval_episodes`` / ``eval_seed``, else the learner's defaults."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.learner import TrainConfig
 
     defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
@@ -147,6 +153,7 @@ def evaluation_settings(cell: CellSpec) -> tuple[int, int]:
 def write_evaluation(cell: CellSpec, run_dir: Path, kind: str, act: Any, record: Mapping[str, Any]) -> None:
     """Evaluate ``act`` (a policy or an action function) on the cell's test episodes and write
     ``config.json``, a one-row ``metrics.csv`` (epoch 0) and ``summary.json``."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.evaluate import METRIC_KEYS
 
     episodes, eval_seed = evaluation_settings(cell)
@@ -191,6 +198,7 @@ def record_trajectory(cell: CellSpec, run_dir: Path) -> None:
     """The extra ``trajectory``: the first test episode of the run's final policy, with the UAVs'
     cells, as ``trajectory.npz`` (``positions [T + 1, I, 2]``, ``in_risk_region [T, I]``,
     ``actions [T, I]``)."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.evaluate import TEST_SEED, rollout
     from riskmarl.policy import load_policy
 
@@ -238,6 +246,7 @@ def tail_policy_path(cell: CellSpec, run_dir: Path) -> Path | None:
 def dataset_worst_return(dataset: Path) -> float | None:
     """The return / 1000 of the worst complete episode of ``dataset``
     (:func:`riskmarl.data.card.worst_episode_return`); None for a dataset without a complete episode."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.data import load_dataset
     from riskmarl.data.card import worst_episode_return
 
@@ -248,6 +257,7 @@ def record_tail(cell: CellSpec, run_dir: Path) -> None:
     """The tail evaluation: one rollout of the cell's final policy (:func:`tail_policy_path`) on
     its test episodes with the UAVs' cells recorded, written as ``tail.npz`` and then
     ``tail.json`` (see the module docstring). The dataset must be in the sweep's cache."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.evaluate import rollout, visit_counts
     from riskmarl.policy import load_policy
 
@@ -286,6 +296,7 @@ def write_tail(
     ``visit_counts [grid, grid]``, the ``metrics`` and ``dataset_worst`` as scalars, NaN for
     none), then ``tail.json`` (the ``metrics``, ``dataset_worst``, ``episodes``, ``eval_seed``,
     ``policy``: the evaluated file's name), each atomically."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.evaluate import TAIL_LEVELS
 
     returns = np.asarray(episode_returns, dtype=np.float64)
@@ -309,11 +320,12 @@ def record_frontier(cell: CellSpec, run_dir: Path) -> None:
     :data:`riskmarl.experiments.registry.FRONTIER_MEASURES` its head can represent (a xi-scaled
     head, a *reference* run, acts on its own measure only), each on
     :func:`~riskmarl.experiments.registry.frontier_episodes` test episodes from
-    :data:`riskmarl.evaluate.TEST_SEED`; the rows (:data:`riskmarl.frontier.COLUMNS`, the run
+    :data:`riskmarl.evaluate.TEST_SEED`; the rows (:data:`riskmarl.experiments.frontier.COLUMNS`, the run
     labelled ``runs/<cell name>``) go to ``frontier.csv``."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.evaluate import TEST_SEED
+    from riskmarl.experiments.frontier import FrontierRun, run_frontier, write_frontier_csv
     from riskmarl.experiments.registry import FRONTIER_MEASURES, frontier_episodes
-    from riskmarl.frontier import FrontierRun, run_frontier, write_frontier_csv
     from riskmarl.policy import load_policy
 
     path = run_dir / POLICY_FILE
@@ -331,8 +343,7 @@ def record_frontier(cell: CellSpec, run_dir: Path) -> None:
 def record_test(cell: CellSpec, run_dir: Path) -> None:
     """The final test: the run's final policy on :attr:`CellSpec.test_episodes` test episodes from
     :data:`riskmarl.evaluate.TEST_SEED`, written to ``test.json`` (module docstring)."""
-    import json
-
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.evaluate import TEST_SEED
     from riskmarl.policy import load_policy
 

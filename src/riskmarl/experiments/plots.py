@@ -28,10 +28,11 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
 from riskmarl.envs import EnvConfig
-from riskmarl.envs.animate import RISK_FACE, UAV_HEX, cell_axis_labels
-from riskmarl.experiments.aggregate import Curve, Estimate, ecdf
+from riskmarl.envs.frames import RISK_FACE, UAV_HEX, cell_axis_labels
+from riskmarl.experiments.aggregate import Curve
 from riskmarl.experiments.groups import centralised, plot_family
 from riskmarl.io import atomic_path
+from riskmarl.stats import Estimate, ecdf
 
 #: One colour per algorithm family (independent and centralised variants share it; centralised
 #: ones are dashed), so that figures are comparable.
@@ -44,7 +45,7 @@ FAMILY_COLOURS = {
     "iqn": "#9467bd",
     "online": "#000000",
 }
-#: The UAVs' colours: those of the environment's own pictures (:mod:`riskmarl.envs.animate`).
+#: The UAVs' colours: those of the environment's own pictures (:mod:`riskmarl.envs.frames`).
 UAV_COLOURS = UAV_HEX
 
 

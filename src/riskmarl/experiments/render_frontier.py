@@ -32,22 +32,8 @@ from typing import Any
 from riskmarl.algos import ALGORITHMS
 from riskmarl.evaluate import TEST_SEED
 from riskmarl.experiments import report as rp
-from riskmarl.experiments.aggregate import Estimate
 from riskmarl.experiments.cell import FRONTIER_FILE, run_dir_of
-from riskmarl.experiments.groups import paper_name
-from riskmarl.experiments.registry import FRONTIER_MEASURES as MEASURES
-from riskmarl.experiments.registry import frontier_episodes
-from riskmarl.experiments.render import (
-    RENDERERS,
-    Artifact,
-    Context,
-    CsvArtifact,
-    Rendered,
-    TextArtifact,
-    _figure,
-)
-from riskmarl.experiments.render_tail import tail_section
-from riskmarl.frontier import (
+from riskmarl.experiments.frontier import (
     CSV_FILE,
     TABLE_COLUMNS,
     difference_of_means,
@@ -58,7 +44,21 @@ from riskmarl.frontier import (
     summary_table,
     values,
 )
+from riskmarl.experiments.groups import paper_name
+from riskmarl.experiments.registry import FRONTIER_MEASURES as MEASURES
+from riskmarl.experiments.registry import frontier_episodes
+from riskmarl.experiments.render_parts import (
+    RENDERERS,
+    Artifact,
+    Context,
+    CsvArtifact,
+    Rendered,
+    TextArtifact,
+    _figure,
+)
+from riskmarl.experiments.render_tail import tail_section
 from riskmarl.risk import parse_risk
+from riskmarl.stats import Estimate
 
 #: Claim (a): the measure of risk control and the one it is compared with.
 AVERSE, NEUTRAL = "cvar:0.1", "mean"

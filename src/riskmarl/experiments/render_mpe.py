@@ -20,12 +20,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from riskmarl.experiments.aggregate import estimate
 from riskmarl.experiments.cell import METRICS_FILE, TEST_FILE, run_dir_of
 from riskmarl.experiments.registry import BEHAVIOUR_ROW, MPE_ALGOS, MPE_ENV, MPE_KWARGS, MpeProfile
 from riskmarl.experiments.report import markdown_table
 from riskmarl.experiments.spec import CellSpec
 from riskmarl.io import atomic_write_csv, atomic_write_text, read_metrics_csv
+from riskmarl.stats import estimate
 
 #: The columns of ``mpe.csv``.
 CSV_COLUMNS = ("algo", "seed", "return_avg", "return_cvar")
@@ -66,6 +66,7 @@ def table_rows(rows: list[dict[str, Any]]) -> list[list[str]]:
 def write_mpe(root: Path, rows: list[dict[str, Any]], profile: MpeProfile, wall: float, medium: Path) -> dict[str, Any]:
     """Write ``mpe.csv``, ``mpe.md`` and ``report.md`` into ``root`` (module docstring); returns
     the Markdown table and the three paths."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.data import load_dataset
     from riskmarl.data.card import dataset_card, format_card
 

@@ -18,7 +18,7 @@ import numpy as np
 from riskmarl.algos import ALGORITHMS
 from riskmarl.envs import resolve
 from riskmarl.experiments import report as rp
-from riskmarl.experiments.aggregate import Curve, Estimate, curve
+from riskmarl.experiments.aggregate import Curve, curve
 from riskmarl.experiments.cell import TRAJECTORY_FILE, run_dir_of
 from riskmarl.experiments.groups import CENTRAL_OF, CONSERVATIVE_QUANTILE_INDEPENDENT, PLAIN_INDEPENDENT
 from riskmarl.experiments.paper import PAPER_TABLE3
@@ -34,7 +34,7 @@ from riskmarl.experiments.plots import (
     trajectories_figure,
 )
 from riskmarl.experiments.registry import Setting
-from riskmarl.experiments.render import (  # the renderers' shared parts
+from riskmarl.experiments.render_parts import (  # the renderers' shared parts
     RENDERERS,
     Artifact,
     Context,
@@ -51,6 +51,7 @@ from riskmarl.experiments.render import (  # the renderers' shared parts
 )
 from riskmarl.experiments.render_tail import tail_section
 from riskmarl.experiments.spec import BEHAVIOUR_ALGO, CellSpec
+from riskmarl.stats import Estimate
 
 
 # ---------------------------------------------------------------------------------- renderers
@@ -221,6 +222,7 @@ def _filmstrip(ctx: Context, cell: CellSpec, data: Any, positions: np.ndarray) -
     """The filmstrip of a seed-0 cell's recorded episode (``trajectory.npz``), replayed from its
     recorded actions (:func:`riskmarl.envs.animate.replay`: the environment, not the policy, so no
     rollout), or why there is none."""
+    # lazy: import cost: matplotlib only where a figure is drawn
     from riskmarl.envs.animate import default_steps, filmstrip_figure, replay
 
     label = _label(cell.algo)
@@ -253,6 +255,7 @@ def _filmstrip(ctx: Context, cell: CellSpec, data: Any, positions: np.ndarray) -
 def render_trajectories(ctx: Context) -> Rendered:
     """Fig. 6: the first test episode of the seed-0 policies, as their cells recorded it
     (``trajectory.npz``), and the same episodes as filmstrips (one per algorithm)."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.evaluate import TEST_SEED
 
     s = ctx.exp.settings(ctx.profile)[0]

@@ -21,7 +21,7 @@ from riskmarl.experiments.plots import (
     visits_figure,
 )
 from riskmarl.experiments.registry import Setting
-from riskmarl.experiments.render import (  # the renderers' shared parts
+from riskmarl.experiments.render_parts import (  # the renderers' shared parts
     Artifact,
     Context,
     CsvArtifact,

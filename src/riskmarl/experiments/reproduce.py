@@ -109,6 +109,7 @@ def reproduce(
     out = Path(out)
     cells = experiment_cells(names, profile, n_seeds)
     if device is not None:
+        # lazy: import cost: the learner (torch) only to check a --device
         from riskmarl.learner import check_device_name
 
         check_device_name(device)
@@ -158,6 +159,7 @@ def mpe_datasets(root: Path, profile: MpeProfile, progress: bool) -> tuple[Path,
     present): the online independent DQN's run with its final networks, the behaviour policy
     (``online-dqn.h5``, ``online-dqn.policy.pt``), and the ``medium`` dataset of epsilon-greedy
     rollouts of that policy (``medium.h5``). The collector writes each file atomically."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.data.collect import behaviour_policy_path
     from riskmarl.data.pz_collect import collect_pz_dataset
     from riskmarl.envs.pz import spec_from_cli

@@ -27,6 +27,7 @@ only when they are set, so the identities and keys of UAV-scenario cells are wha
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import itertools
 import json
@@ -37,6 +38,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from riskmarl.configs import parse_value
 from riskmarl.envs import EnvConfig, resolve
+from riskmarl.envs.meta import env_meta
 from riskmarl.errors import ConfigError
 from riskmarl.experiments.keys import (
     ONLINE_BEHAVIOURS,
@@ -212,11 +214,11 @@ class CellSpec:
         """The env in one line: the scenario's name, the PettingZoo env's ``MODULE:CALLABLE {kwargs}``,
         or the given dataset's env (:attr:`riskmarl.envs.meta.EnvMeta.name`)."""
         if self.pz_env is not None:
+            # lazy: import cost: gymnasium and PettingZoo only where an env is built
             from riskmarl.envs.pz import EnvRef
 
             return EnvRef.from_dict(self.pz_env).text()
         if self.dataset is not None:
-            from riskmarl.envs.meta import env_meta
 
             return env_meta(self.env_spec()).name
         return self.scenario
@@ -398,7 +400,6 @@ def classify_key(key: str, learner_classes: Sequence[type] = ()) -> Literal["env
             f"--set {key}: the key is a field of several configs ({', '.join(groups)}); "
             f"allowed: write {' or '.join(g + '.' + key for g in groups)}"
         )
-    import difflib
 
     known = [*ENV_KEYS, *DATA_KEYS, *learner_keys]
     close = difflib.get_close_matches(key, known, n=1)

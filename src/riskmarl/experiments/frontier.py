@@ -13,7 +13,7 @@ diagnostics CVaR_0.05 / CVaR_0.25 of the return.
 
 Runs are grouped by their algorithm (``meta["algo"]`` of the policy file). Each group's point at a
 measure is the mean over its runs with a 95 % percentile-bootstrap interval over the runs
-(:func:`riskmarl.experiments.aggregate.estimate`: 10,000 resamples, seed 0), on both axes of the
+(:func:`riskmarl.stats.estimate`: 10,000 resamples, seed 0), on both axes of the
 figure: average return against violations, and CVaR_0.15 against violations, a group's measures
 connected in the order given. *Reference* runs (e.g. the paper's fixed-xi MA-CCQR-CVaR) are
 evaluated on their own measure only and drawn as single points.
@@ -21,9 +21,10 @@ evaluated on their own measure only and drawn as single points.
 A fixed head that cannot represent a measure (a xi-scaled head and a measure reading beyond its
 xi-tail) is skipped for that measure with a warning; a measure no run can represent is an error.
 
-Layers: this module sits beside :mod:`riskmarl.experiments` (it uses its bootstrap and its figure
-writer) and below the CLI (``riskmarl frontier``) and the reproduction (``riskmarl reproduce
-frontier``); it takes loaded policies, not paths.
+Layers: this module is part of :mod:`riskmarl.experiments`, above its figure writer and its names
+of the presets (:mod:`~riskmarl.experiments.plots`, :mod:`~riskmarl.experiments.groups`) and below
+the cells and renderers of ``riskmarl reproduce frontier``; its statistics are :mod:`riskmarl.stats`
+and the CLI (``riskmarl frontier``) sits above it. It takes loaded policies, not paths.
 """
 
 from __future__ import annotations
@@ -42,10 +43,10 @@ import numpy as np
 from riskmarl import evaluate as ev
 from riskmarl.envs.meta import env_meta
 from riskmarl.errors import ConfigError
-from riskmarl.experiments.aggregate import BOOTSTRAP_SEED, CONFIDENCE, N_RESAMPLES, Estimate, aggregate, estimate_of
 from riskmarl.io import atomic_write_csv
 from riskmarl.policy import QPolicy
 from riskmarl.risk import RiskMeasure, parse_risk
+from riskmarl.stats import BOOTSTRAP_SEED, CONFIDENCE, N_RESAMPLES, Estimate, aggregate, estimate_of
 from riskmarl.validation import check_int, check_seed
 
 if TYPE_CHECKING:  # matplotlib is imported when a figure is drawn, not with the CLI's parser
@@ -224,7 +225,7 @@ def row_key(row: Mapping[str, Any]) -> tuple[str, ...]:
 def _progress_bar(total: int, progress: bool) -> Any:
     if not progress or not sys.stderr.isatty():
         return None
-    from tqdm.auto import tqdm
+    from tqdm.auto import tqdm  # lazy: import cost, only with a progress bar
 
     return tqdm(total=total, unit="rollout", desc="frontier", dynamic_ncols=True, leave=False)
 
@@ -334,7 +335,7 @@ def read_frontier_csv(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
 def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """One row per (role, algo, risk), in first-seen order: ``n`` runs and, for every metric of
     :data:`METRICS`, ``<metric>_mean``, ``_ci_low``, ``_ci_high`` (the 95 % bootstrap interval of the
-    mean over the runs; NaN with one run) and ``_n`` (:func:`riskmarl.experiments.aggregate.aggregate`)."""
+    mean over the runs; NaN with one run) and ``_n`` (:func:`riskmarl.stats.aggregate`)."""
     return aggregate(rows, ("role", "algo", "risk"), METRICS)
 
 
@@ -465,6 +466,7 @@ def _errors(est: Estimate) -> list[list[float]]:
 
 
 def _style(algo: str, index: int) -> dict[str, Any]:
+    # lazy: plotting only (plots imports matplotlib)
     from riskmarl.algos import ALGORITHMS
     from riskmarl.experiments.plots import style_of
 
@@ -474,7 +476,7 @@ def _style(algo: str, index: int) -> dict[str, Any]:
 
 
 def _label(algo: str) -> str:
-    from riskmarl.experiments.groups import paper_name
+    from riskmarl.experiments.groups import paper_name  # lazy: plotting only
 
     return paper_name(algo)
 
@@ -485,7 +487,7 @@ def frontier_figure(
     """Two panels: average return and CVaR_0.15 of the return against violations. Per group, the
     mean over its runs at each measure (95 % bootstrap intervals over the runs on both axes),
     connected in the order of ``measures`` and labelled with the measure; reference points as stars."""
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy: plotting only (import cost)
 
     order = [parse_risk(m).spec for m in measures]
     fig = Figure(figsize=(13.0, 5.2))
@@ -538,7 +540,7 @@ def write_frontier(
 ) -> list[Path]:
     """Write ``out/frontier.csv``, ``out/frontier.png`` and ``out/frontier.pdf`` (each atomically;
     the folder is made if missing, an existing one is fine); returns the three paths."""
-    from riskmarl.experiments.plots import save
+    from riskmarl.experiments.plots import save  # lazy: plotting only (plots imports matplotlib)
 
     folder = Path(out)
     if folder.exists() and not folder.is_dir():
