@@ -55,96 +55,31 @@ import h5py
 import numpy as np
 
 from riskmarl.data.registry import resolve_dataset
+from riskmarl.data.schema import (
+    CANONICAL_ORDER,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    INFO_ARRAYS,
+    KINDS,
+    MAIN_ARRAYS,
+    PZ_ARRAYS,
+    PZ_INFO_ARRAYS,
+    READABLE_VERSIONS,
+    REQUIRED_METADATA,
+    TEXT_LIMIT,
+    DatasetKind,
+    _fail,
+    arrays_sha256,
+    check_env,
+    check_pz_env,
+    dataset_kind,
+    printable,
+    validate_dataset,
+)
 from riskmarl.envs import EnvConfig
 from riskmarl.envs.pz import PZEnvSpec
 from riskmarl.errors import DatasetError
 from riskmarl.io import atomic_path
-from riskmarl.validation import check_int
-
-FORMAT_NAME = "riskmarl-dataset"
-FORMAT_VERSION = 2
-#: Versions the loader reads: 1 (UAV datasets before PettingZoo support) and 2 (both kinds).
-READABLE_VERSIONS = (1, 2)
-
-#: Top-level arrays, in canonical order, with their dtype and shape (T rows; S, I symbolic).
-MAIN_ARRAYS: dict[str, tuple[np.dtype[Any], tuple[str, ...]]] = {
-    "observations": (np.dtype(np.float32), ("T", "S")),
-    "actions": (np.dtype(np.int64), ("T", "I")),
-    "rewards": (np.dtype(np.float32), ("T",)),
-    "next_observations": (np.dtype(np.float32), ("T", "S")),
-    "terminals": (np.dtype(np.bool_), ("T",)),
-    "truncations": (np.dtype(np.bool_), ("T",)),
-}
-
-#: Arrays of the ``infos`` group, in canonical order.
-INFO_ARRAYS: dict[str, tuple[np.dtype[Any], tuple[str, ...]]] = {
-    "in_risk_region": (np.dtype(np.bool_), ("T", "I")),
-    "risk_event": (np.dtype(np.bool_), ("T", "I")),
-    "mean_aoi": (np.dtype(np.float32), ("T",)),
-    "sum_power": (np.dtype(np.float32), ("T",)),
-    "sum_power_w": (np.dtype(np.float32), ("T",)),
-    "penalty": (np.dtype(np.float32), ("T",)),
-    "test_reward": (np.dtype(np.float32), ("T",)),
-}
-
-#: The arrays only PettingZoo datasets have, in canonical order (after MAIN_ARRAYS).
-PZ_ARRAYS: dict[str, tuple[np.dtype[Any], tuple[str, ...]]] = {
-    "states": (np.dtype(np.float32), ("T", "S")),
-    "next_states": (np.dtype(np.float32), ("T", "S")),
-    "action_masks": (np.dtype(np.bool_), ("T", "I", "A")),
-    "next_action_masks": (np.dtype(np.bool_), ("T", "I", "A")),
-}
-
-#: The ``infos`` of PettingZoo datasets, in canonical order.
-PZ_INFO_ARRAYS: dict[str, tuple[np.dtype[Any], tuple[str, ...]]] = {
-    "active": (np.dtype(np.bool_), ("T", "I")),
-    "agent_rewards": (np.dtype(np.float32), ("T", "I")),
-    "agent_terminals": (np.dtype(np.bool_), ("T", "I")),
-}
-
-#: Shapes of the main arrays of a PettingZoo dataset (observations per agent).
-PZ_MAIN_SHAPES: dict[str, tuple[str, ...]] = {
-    "observations": ("T", "I", "O"),
-    "next_observations": ("T", "I", "O"),
-}
-
-#: Every array path in the canonical order of :func:`arrays_sha256` (a dataset has a subset).
-CANONICAL_ORDER: tuple[str, ...] = (
-    *MAIN_ARRAYS,
-    *PZ_ARRAYS,
-    *(f"infos/{name}" for name in INFO_ARRAYS),
-    *(f"infos/{name}" for name in PZ_INFO_ARRAYS),
-)
-
-#: Keys every dataset's metadata holds.
-REQUIRED_METADATA = (
-    "format",
-    "format_version",
-    "n_transitions",
-    "env_config",
-    "behaviour",
-    "slice",
-    "seed",
-    "package_version",
-    "sha256",
-)
-
-
-#: Longest text of a value a message or the card quotes from a file; longer ones are cut.
-TEXT_LIMIT = 200
-
-
-def printable(value: object, limit: int = TEXT_LIMIT) -> str:
-    """``value`` as one line of text safe for a terminal: control and other non-printable
-    characters (escape codes, bidi overrides, newlines) escaped as ``\\x1b``, ``\\u202e``, ...,
-    and text longer than ``limit`` cut, with a note of the full length."""
-    text = value if isinstance(value, str) else str(value)
-    full = len(text)
-    if full > limit:
-        text = text[:limit]
-    if not text.isprintable():
-        text = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in text)
-    return text if full <= limit else f"{text}... [cut, {full} characters in all]"
 
 
 @dataclass
@@ -176,7 +111,7 @@ class OfflineDataset:
     @property
     def is_pettingzoo(self) -> bool:
         """Whether this is a PettingZoo dataset (``metadata["env"]`` instead of ``env_config``)."""
-        return isinstance(self.metadata, dict) and "env" in self.metadata and "env_config" not in self.metadata
+        return dataset_kind(self.metadata) is KINDS["pettingzoo"]
 
     @cached_property
     def env_spec(self) -> PZEnvSpec | None:
@@ -256,264 +191,8 @@ class OfflineDataset:
         validate_dataset(self, str(source), expected_env)
 
 
-# ---------------------------------------------------------------------------------------- checksum
-def arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
-    """SHA-256 (hex) over the arrays in the canonical byte order.
-
-    For each array in canonical order (:data:`CANONICAL_ORDER`: :data:`MAIN_ARRAYS`, the PettingZoo
-    arrays of :data:`PZ_ARRAYS`, then ``infos/<name>`` in the order of :data:`INFO_ARRAYS` and
-    :data:`PZ_INFO_ARRAYS`; arrays a dataset does not have are skipped, so a UAV dataset's checksum
-    is what format version 1 computed), the hash is fed the UTF-8 bytes of
-    ``"<path>\\n<dtype>\\n<shape>\\n"`` (dtype as numpy's little-endian ``dtype.str``, e.g.
-    ``<f4``, ``<i8``, ``|b1``; shape as comma-separated integers), then the array's elements in
-    C (row-major) order, little-endian, one byte per bool.
-    """
-    digest = hashlib.sha256()
-    for path in CANONICAL_ORDER:
-        if path not in arrays:
-            continue
-        arr = np.asarray(arrays[path])
-        little = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<"))
-        header = f"{path}\n{little.dtype.str}\n{','.join(map(str, little.shape))}\n"
-        digest.update(header.encode())
-        digest.update(little.tobytes())
-    return digest.hexdigest()
-
-
 def _metadata_json(metadata: dict[str, Any]) -> str:
     return json.dumps(metadata, sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
-# ---------------------------------------------------------------------------------------- validation
-def _fail(source: str, field_name: str, expected: object, found: object) -> DatasetError:
-    """One line; what came from the file (``found``) is escaped and cut (:func:`printable`)."""
-    text = f"{printable(source, 4096)}: {field_name}: expected {printable(expected)}, found {printable(found)}"
-    return DatasetError(" ".join(text.split()))
-
-
-def validate_dataset(
-    ds: OfflineDataset, source: str = "<dataset>", expected_env: EnvConfig | PZEnvSpec | None = None
-) -> None:
-    """All checks of :func:`load_dataset`, on a dataset in memory (see :meth:`OfflineDataset.validate`)."""
-    meta = ds.metadata
-    if not isinstance(meta, dict):
-        raise _fail(source, "metadata", "a JSON object", type(meta).__name__)
-    if "env" in meta and "env_config" not in meta:
-        _validate_pz(ds, source, expected_env)
-        return
-    for key in REQUIRED_METADATA:
-        if key not in meta:
-            raise _fail(source, f"metadata.{key}", "present", "missing")
-    if meta["format"] != FORMAT_NAME:
-        raise _fail(source, "metadata.format", repr(FORMAT_NAME), repr(meta["format"]))
-    if isinstance(meta["format_version"], bool) or meta["format_version"] not in READABLE_VERSIONS:
-        raise _fail(source, "metadata.format_version", _versions_text(), repr(meta["format_version"]))
-    if not isinstance(meta["behaviour"], dict) or "name" not in meta["behaviour"]:
-        raise _fail(source, "metadata.behaviour", "an object with a 'name'", repr(meta["behaviour"])[:80])
-    if not isinstance(meta["slice"], dict):
-        raise _fail(source, "metadata.slice", "an object", repr(meta["slice"])[:80])
-    if not isinstance(meta["env_config"], dict):
-        raise _fail(source, "metadata.env_config", "an object", repr(meta["env_config"]))
-    try:
-        env = EnvConfig.from_dict(meta["env_config"])
-    except (ValueError, TypeError, AttributeError, OverflowError) as exc:  # ConfigError is a ValueError
-        raise _fail(source, "metadata.env_config", "a valid EnvConfig", exc) from None
-
-    # -- arrays: present, dtypes and shapes that agree with each other and with the env ------------
-    n_rows = meta["n_transitions"]
-    try:
-        check_int("metadata.n_transitions", n_rows, 1)
-    except ValueError:
-        raise _fail(source, "metadata.n_transitions", "an integer >= 1", repr(n_rows)) from None
-    dims = {"T": n_rows, "S": env.state_dim, "I": env.n_uavs}
-    if not isinstance(ds.infos, dict):
-        raise _fail(source, "infos", "a group of arrays", type(ds.infos).__name__)
-    specs = {**MAIN_ARRAYS, **{f"infos/{k}": v for k, v in INFO_ARRAYS.items()}}
-    arrays = ds.arrays()
-    for path, (dtype, symbols) in specs.items():
-        if path not in arrays:
-            raise _fail(source, path, "an array", "missing")
-        arr = arrays[path]
-        if not isinstance(arr, np.ndarray):
-            raise _fail(source, path, "a numpy array", type(arr).__name__)
-        if arr.dtype != dtype:
-            raise _fail(source, f"{path}.dtype", dtype.name, arr.dtype.name)
-        shape = tuple(dims[s] for s in symbols)
-        if arr.shape != shape:
-            named = "[" + ", ".join(f"{s}={dims[s]}" for s in symbols) + "]"
-            why = " (state_dim = 2 I + M)" if "S" in symbols else ""
-            raise _fail(source, f"{path}.shape", f"{named} = {list(shape)}{why}", list(arr.shape))
-
-    # -- checksum and finite values ----------------------------------------------------------
-    _check_checksum_and_finite(arrays, meta, source)
-    n_actions = env.n_actions
-    if ds.actions.min() < 0 or ds.actions.max() >= n_actions:
-        row, agent = np.argwhere((ds.actions < 0) | (ds.actions >= n_actions))[0]
-        raise _fail(
-            source,
-            f"actions[{row}, {agent}]",
-            f"an action in [0, {n_actions}) = [0, 5 (M + 1)), M = {env.n_devices}",
-            ds.actions[row, agent],
-        )
-    two_i = 2 * env.n_uavs
-    for path in ("observations", "next_observations"):
-        obs = arrays[path]
-        for part, lo, hi, cols in (
-            ("position", 0, env.grid_size - 1, slice(0, two_i)),
-            ("AoI", 1, env.aoi_max, slice(two_i, env.state_dim)),
-        ):
-            block = obs[:, cols]
-            bad_mask = (block < lo) | (block > hi) | (block != np.round(block))
-            if bad_mask.any():
-                row, col = np.argwhere(bad_mask)[0]
-                raise _fail(
-                    source,
-                    f"{path}[{row}, {col + cols.start}]",
-                    f"an integer {part} in [{lo}, {hi}]",
-                    block[row, col],
-                )
-
-    if isinstance(expected_env, PZEnvSpec):
-        raise _fail(
-            source, "env", f"a dataset of the PettingZoo env {expected_env.text()}", "a UAV dataset (env_config)"
-        )
-    if expected_env is not None:
-        check_env(source, env, expected_env)
-
-
-def _versions_text() -> str:
-    return " or ".join(map(str, READABLE_VERSIONS))
-
-
-def _check_array(source: str, path: str, arr: Any, dtype: np.dtype[Any], shape: tuple[int, ...], named: str) -> None:
-    if not isinstance(arr, np.ndarray):
-        raise _fail(source, path, "a numpy array", type(arr).__name__)
-    if arr.dtype != dtype:
-        raise _fail(source, f"{path}.dtype", dtype.name, arr.dtype.name)
-    if arr.shape != shape:
-        raise _fail(source, f"{path}.shape", f"{named} = {list(shape)}", list(arr.shape))
-
-
-def _validate_pz(ds: OfflineDataset, source: str, expected_env: EnvConfig | PZEnvSpec | None) -> None:
-    """The checks of a PettingZoo dataset (format version 2, ``metadata["env"]``)."""
-    meta = ds.metadata
-    for key in (*(k for k in REQUIRED_METADATA if k != "env_config"), "env"):
-        if key not in meta:
-            raise _fail(source, f"metadata.{key}", "present", "missing")
-    if meta["format"] != FORMAT_NAME:
-        raise _fail(source, "metadata.format", repr(FORMAT_NAME), repr(meta["format"]))
-    if isinstance(meta["format_version"], bool) or meta["format_version"] != FORMAT_VERSION:
-        raise _fail(
-            source, "metadata.format_version", f"{FORMAT_VERSION} (a PettingZoo dataset)", repr(meta["format_version"])
-        )
-    if not isinstance(meta["behaviour"], dict) or "name" not in meta["behaviour"]:
-        raise _fail(source, "metadata.behaviour", "an object with a 'name'", repr(meta["behaviour"])[:80])
-    if not isinstance(meta["slice"], dict):
-        raise _fail(source, "metadata.slice", "an object", repr(meta["slice"])[:80])
-    try:
-        spec = PZEnvSpec.from_dict(meta["env"])
-    except (ValueError, TypeError, KeyError) as exc:  # EnvSpecError is a ValueError
-        raise _fail(source, "metadata.env", "a valid PettingZoo env spec", exc) from None
-    n_rows = meta["n_transitions"]
-    try:
-        check_int("metadata.n_transitions", n_rows, 1)
-    except ValueError:
-        raise _fail(source, "metadata.n_transitions", "an integer >= 1", repr(n_rows)) from None
-    dims = {"T": n_rows, "I": spec.n_agents, "O": spec.obs_dim, "S": spec.state_dim, "A": spec.n_actions}
-    if not isinstance(ds.infos, dict):
-        raise _fail(source, "infos", "a group of arrays", type(ds.infos).__name__)
-    specs = {
-        **{k: (dtype, PZ_MAIN_SHAPES.get(k, symbols)) for k, (dtype, symbols) in MAIN_ARRAYS.items()},
-        **PZ_ARRAYS,
-        **{f"infos/{k}": v for k, v in PZ_INFO_ARRAYS.items()},
-    }
-    arrays = ds.arrays()
-    for path, (dtype, symbols) in specs.items():
-        if path not in arrays:
-            raise _fail(source, path, "an array", "missing")
-        named = "[" + ", ".join(f"{s}={dims[s]}" for s in symbols) + "]"
-        _check_array(source, path, arrays[path], dtype, tuple(dims[s] for s in symbols), named)
-    extra = sorted(set(arrays) - set(specs))
-    if extra:
-        raise _fail(source, extra[0], "no such array in a PettingZoo dataset", "present")
-
-    _check_checksum_and_finite(arrays, meta, source)
-    sizes = np.asarray(spec.action_sizes)
-    if ds.actions.min() < 0 or (ds.actions >= sizes).any():
-        row, agent = np.argwhere((ds.actions < 0) | (ds.actions >= sizes))[0]
-        raise _fail(
-            source,
-            f"actions[{row}, {agent}]",
-            f"an action of {spec.agents[agent]} in [0, {sizes[agent]})",
-            ds.actions[row, agent],
-        )
-    for path in ("action_masks", "next_action_masks"):
-        masks = arrays[path]
-        for k, n in enumerate(spec.action_sizes):
-            if n < spec.n_actions and masks[:, k, n:].any():
-                row = int(np.argwhere(masks[:, k, n:].any(axis=-1))[0][0])
-                raise _fail(source, f"{path}[{row}, {k}]", f"no padded action (>= {n}) allowed", "one allowed")
-        none = ~masks.any(axis=-1)
-        if none.any():
-            row, agent = np.argwhere(none)[0]
-            raise _fail(source, f"{path}[{row}, {agent}]", "at least one allowed action", "none")
-    taken = np.take_along_axis(arrays["action_masks"], ds.actions[..., None], axis=-1)[..., 0]  # [T, I]
-    if not taken.all():
-        row, agent = np.argwhere(~taken)[0]
-        raise _fail(
-            source, f"actions[{row}, {agent}]", "an action its action mask allows", f"{ds.actions[row, agent]} (masked)"
-        )
-    for path in ("observations", "next_observations"):
-        obs = arrays[path]
-        for k, n in enumerate(spec.obs_sizes):
-            if n < spec.obs_dim and (obs[:, k, n:] != 0).any():
-                row = int(np.argwhere((obs[:, k, n:] != 0).any(axis=-1))[0][0])
-                raise _fail(source, f"{path}[{row}, {k}]", f"zeros in the padding (entries >= {n})", "non-zero")
-
-    if isinstance(expected_env, EnvConfig):
-        raise _fail(source, "env", "a UAV dataset (env_config)", f"a dataset of the PettingZoo env {spec.text()}")
-    if expected_env is not None:
-        check_pz_env(source, spec, expected_env)
-
-
-def _check_checksum_and_finite(arrays: dict[str, np.ndarray], meta: dict[str, Any], source: str) -> None:
-    """The arrays' checksum must be ``metadata["sha256"]`` and every float finite (DatasetError)."""
-    found = arrays_sha256(arrays)
-    if meta["sha256"] != found:
-        raise _fail(source, "metadata.sha256 (checksum of the arrays)", meta["sha256"], found)
-    for path, arr in arrays.items():
-        if arr.dtype.kind == "f" and not np.isfinite(arr).all():
-            bad = np.argwhere(~np.isfinite(arr))[0]
-            raise _fail(source, f"{path}[{', '.join(map(str, bad))}]", "a finite number", arr[tuple(bad)])
-
-
-def check_pz_env(source: str, found: PZEnvSpec, expected: PZEnvSpec) -> None:
-    """Raise :class:`DatasetError` (one line naming both envs) unless the dataset's env ``found`` is
-    ``expected``: the same import path, kwargs and package version, then the same agents and sizes."""
-    if (found.ref, found.package, found.package_version) != (expected.ref, expected.package, expected.package_version):
-        raise DatasetError(
-            " ".join(
-                f"{printable(source, 4096)}: env: the dataset is of {printable(found.text(), 400)}, "
-                f"expected {printable(expected.text(), 400)}; allowed: a dataset collected in the expected env "
-                "and package version".split()
-            )
-        )
-    got, want = found.to_dict(), expected.to_dict()
-    for key in want:
-        if want[key] != got.get(key):
-            raise _fail(source, f"env.{key}", json.dumps(want[key])[:120], json.dumps(got.get(key))[:120])
-
-
-def check_env(source: str, found: EnvConfig, expected: EnvConfig) -> None:
-    """Raise :class:`DatasetError` naming the first field where the dataset's env differs."""
-    structural = (("n_uavs", "n_uavs"), ("n_devices", "n_devices"), ("state_dim", "state_dim"))
-    for name, attr in structural:
-        if getattr(found, attr) != getattr(expected, attr):
-            raise _fail(source, f"env_config.{name}", getattr(expected, attr), getattr(found, attr))
-    want, got = expected.to_dict(), found.to_dict()
-    for key in want:
-        if want[key] != got.get(key):
-            raise _fail(source, f"env_config.{key}", json.dumps(want[key])[:120], json.dumps(got.get(key))[:120])
 
 
 # ---------------------------------------------------------------------------------------- file I/O
@@ -579,12 +258,8 @@ def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | PZEnvSp
             metadata = _read_metadata(f, source)
             arrays: dict[str, np.ndarray] = {}
             _check_link(f, "infos", source)
-            pz = "env" in metadata and "env_config" not in metadata
-            names = (
-                [*MAIN_ARRAYS, *PZ_ARRAYS, *(f"infos/{k}" for k in PZ_INFO_ARRAYS)]
-                if pz
-                else [*MAIN_ARRAYS, *(f"infos/{k}" for k in INFO_ARRAYS)]
-            )
+            kind = dataset_kind(metadata)
+            names = list(kind.arrays)
             for name in names:
                 _check_link(f, name, source)
                 if name not in f:
@@ -605,9 +280,9 @@ def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | PZEnvSp
         next_observations=arrays["next_observations"],
         terminals=arrays["terminals"],
         truncations=arrays["truncations"],
-        infos={k: arrays[f"infos/{k}"] for k in (PZ_INFO_ARRAYS if pz else INFO_ARRAYS)},
+        infos={k: arrays[f"infos/{k}"] for k in kind.info_names},
         metadata=metadata,
-        **{k: arrays[k] for k in PZ_ARRAYS if pz},
+        **{k: arrays[k] for k in PZ_ARRAYS if k in arrays},
     )
     validate_dataset(ds, source, expected_env)
     return ds
@@ -673,16 +348,19 @@ __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "INFO_ARRAYS",
+    "KINDS",
     "MAIN_ARRAYS",
     "PZ_ARRAYS",
     "PZ_INFO_ARRAYS",
     "READABLE_VERSIONS",
     "REQUIRED_METADATA",
     "TEXT_LIMIT",
+    "DatasetKind",
     "OfflineDataset",
     "arrays_sha256",
     "check_env",
     "check_pz_env",
+    "dataset_kind",
     "load_dataset",
     "printable",
     "save_dataset",
