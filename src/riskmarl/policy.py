@@ -13,6 +13,13 @@ before: on ``mean``, or ``cvar:xi`` for a xi-scaled head, on the raw state.) ``o
 per-feature range the policy clips its input state to before acting (the learner option
 ``clip_observations``: the range of the training dataset); None: the raw state.
 
+A policy of a PettingZoo env has ``"env": PZEnvSpec.to_dict()`` in place of ``env_config`` (and a
+network with ``per_agent_obs``). Every policy file is written by :func:`policy_blob` and read by
+:func:`load_policy`: the learner's, the UAV behaviour policy and the PettingZoo behaviour policy
+(:mod:`riskmarl.data.collect`, :mod:`riskmarl.data.pz_collect`). **Legacy layout**: PettingZoo
+behaviour policies written before had ``"env_config": None`` and ``"observations": "per-agent"``
+besides ``env``; they load as they are (``env`` wins, the extra key is ignored).
+
 The greedy action of agent i maximises a risk measure of its return distribution (:mod:`riskmarl.risk`).
 For the paper's fixed heads and their own measure this is the mean of the agent's N quantile values
 (with N = 1, the Q-value): with quantile midpoints at xi (2 j - 1) / (2 N) that mean is the CVaR_xi
@@ -401,7 +408,7 @@ def policy_bytes(policy: QPolicy) -> bytes:
 def save_policy(
     path: str | os.PathLike[str],
     net: Net,
-    env_config: EnvConfig,
+    env_config: EnvConfig | PZEnvSpec,
     risk_level: float = 1.0,
     meta: dict[str, Any] | None = None,
     risk: str | None = None,
@@ -457,7 +464,10 @@ def _stored_box(stored: Any) -> ObsBox | None:
 
 
 def load_policy(path: str | os.PathLike[str]) -> QPolicy:
-    """Load a policy file (``weights_only=True``, no fallback); a foreign file raises CheckpointError."""
+    """Load a policy file (``weights_only=True``, no fallback); a foreign file raises CheckpointError.
+
+    The network's shape (hidden widths, head, per-agent observations) is read from the file's
+    ``net``; the legacy PettingZoo behaviour-policy layout (module docstring) loads too."""
     blob = load_tagged(path, POLICY_FORMAT, POLICY_VERSION, "policy file")
     try:
         net = make_net(NetSpec.from_dict(blob["net"]))

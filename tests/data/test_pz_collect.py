@@ -16,8 +16,8 @@ from cli_helpers import error_line
 from riskmarl.cli import main
 from riskmarl.data import load_dataset
 from riskmarl.data.collect import behaviour_policy_path
-from riskmarl.data.online_dqn import OnlineDQNConfig
-from riskmarl.data.pz_collect import PZOnlineDQN, collect_pz_dataset, load_pz_policy
+from riskmarl.data.online_dqn import OnlineDQN, OnlineDQNConfig
+from riskmarl.data.pz_collect import collect_pz_dataset, load_pz_policy
 from riskmarl.envs.pz import PZEnvSpec, spec_from_cli
 from riskmarl.errors import CheckpointError, ConfigError
 
@@ -73,7 +73,7 @@ def test_random_rows_in_episode_order_with_the_departure_convention(tiny: PZEnvS
 
 
 def test_the_dqn_loss_is_eq_13_per_agent_with_masks_dones_and_weights(spread: PZEnvSpec) -> None:
-    agents = PZOnlineDQN(spread, OnlineDQNConfig(hidden=(8,), gamma=0.9), seed=0)
+    agents = OnlineDQN(spread, OnlineDQNConfig(hidden=(8,), gamma=0.9), seed=0)
     with torch.no_grad():  # a target that differs from the online network
         for p in agents.target.parameters():
             p.add_(0.1)
@@ -86,7 +86,7 @@ def test_the_dqn_loss_is_eq_13_per_agent_with_masks_dones_and_weights(spread: PZ
     next_mask[..., 0] = True
     dones = (torch.rand(b, i, generator=gen) < 0.3).float()
     weights = (torch.rand(b, i, generator=gen) < 0.8).float()
-    loss = agents.loss(obs, actions, rewards, next_obs, next_mask, dones, weights)
+    loss = agents.loss(obs, actions, rewards, next_obs, dones, next_mask, weights)
     # the same by hand: agent by agent, sample by sample, max over the allowed next actions only
     expected = 0.0
     with torch.no_grad():
@@ -190,8 +190,8 @@ def test_cli_refusals_are_one_line_with_exit_2(
 def test_the_behaviour_network_is_the_learners_per_agent_mlp(spread: PZEnvSpec) -> None:
     from riskmarl.nets import AgentMLP
 
-    agents = PZOnlineDQN(spread, OnlineDQNConfig(hidden=(8,)), seed=0)
+    agents = OnlineDQN(spread, OnlineDQNConfig(hidden=(8,)), seed=0)
     net = AgentMLP(agents.spec)  # NetSpec(per_agent_obs=True): the same parameters, the same function
     net.load_state_dict(agents.net.state_dict())
     obs = torch.randn(4, spread.n_agents, spread.obs_dim)
-    torch.testing.assert_close(net(obs)[..., 0], agents.net(obs))
+    torch.testing.assert_close(net(obs), agents.net(obs))

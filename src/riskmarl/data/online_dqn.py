@@ -9,8 +9,9 @@ eq. (13),
     L_i = 0.5 * mean_b ( r_b + gamma (1 - d_b) max_a' Q_i^target(s'_b, a') - Q_i(s_b, a^i_b) )^2,
 
 with the **team** reward ``r`` and agent ``i``'s own maximum over its next actions (independent
-DQN: no agent sees the others' values). The loss is the project's one loss,
-:func:`riskmarl.losses.offline_loss` with ``N = 1``, independent mixing and no conservative term,
+DQN: no agent sees the others' values). The loss (:meth:`OnlineDQN.loss`) is built from the
+pieces of the project's one loss (:mod:`riskmarl.losses`) with the float operations of
+:func:`riskmarl.losses.offline_loss` for ``N = 1``, independent mixing and no conservative term,
 whose total is exactly ``sum_i L_i``; it is back-propagated once by autograd. Because the agents'
 parameters are disjoint (every parameter is stacked over agents in dimension 0), agent ``i``'s
 gradient is exactly that of ``L_i``. Adam (:func:`riskmarl.optim.make_adam`, ``torch.optim.Adam``)
@@ -18,6 +19,12 @@ is element-wise, so one optimiser over the stacked parameters is the same as one
 the gradient norm is clipped **per agent** (:func:`riskmarl.optim.clip_grad_norm_per_agent_`: each
 agent's own norm, as ``clip_grad_norm_`` on its own network). The same pieces serve the offline
 learner (:class:`riskmarl.learner.OfflineLearner`).
+
+**One DQN for every env.** The network is :class:`riskmarl.nets.AgentMLP` on the UAV world's
+shared state ``[B, S]`` or, for a PettingZoo env (:mod:`riskmarl.data.pz_collect`), on per-agent
+observations ``[B, I, O]``; action masks (the maximum only over allowed next actions), per-agent
+terminations ``d_bi`` and per-agent weights ``w_bi`` (agents that had left carry no loss) are
+optional inputs of :meth:`OnlineDQN.loss`. :class:`Replay` is the one replay buffer.
 
 All agents are trained on the same minibatch indices at each step (one sample of ``batch_size``
 joint transitions serves every agent). One replay buffer per agent would draw independent indices
@@ -45,11 +52,12 @@ import numpy as np
 import torch
 
 from riskmarl.envs import EnvConfig, VectorUAVEnv
+from riskmarl.envs.pz import PZEnvSpec
 from riskmarl.errors import ConfigError
-from riskmarl.losses import offline_loss
+from riskmarl.losses import action_values, greedy_next_values, squared_td_loss, td_target
 from riskmarl.nets import AgentMLP, NetSpec
 from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
-from riskmarl.risk import quantile_midpoints
+from riskmarl.policy import QPolicy
 from riskmarl.validation import check_int, check_number
 
 #: The version of the collection procedure (:func:`run_online_dqn`), part of the sweep's dataset
@@ -194,18 +202,77 @@ class Experience:
 FLOAT_INFOS: tuple[str, ...] = ("mean_aoi", "sum_power", "sum_power_w", "penalty", "test_reward")
 
 
+def dqn_net_spec(env: EnvConfig | PZEnvSpec, hidden: tuple[int, ...]) -> NetSpec:
+    """The behaviour networks' shape: every UAV on the shared state ``[B, S]``, or every agent of a
+    PettingZoo env on its own observation ``[B, I, O]`` (``per_agent_obs``); one value per action."""
+    if isinstance(env, EnvConfig):
+        return NetSpec(env.n_uavs, env.state_dim, env.n_actions, 1, hidden)
+    return NetSpec(env.n_agents, env.obs_dim, env.n_actions, 1, hidden, per_agent_obs=True)
+
+
+class Replay:
+    """The one replay buffer: minibatches of the last ``window`` of the rows written into
+    ``arrays`` (each ``[capacity, ...]``), gathered through torch views into preallocated tensors.
+
+    Rows arrive by :meth:`add` (copied in, a ring once ``count > capacity``; then ``window`` is
+    the whole ring) or are written in place by the caller, who then calls :meth:`added` (the UAV
+    run's log, which is its own replay: nothing is copied). A minibatch draws
+    ``rng.integers(max(0, count - window), count, batch_size)`` (a full ring:
+    ``rng.integers(0, capacity, batch_size)``), the same indices for every agent.
+    """
+
+    def __init__(self, arrays: list[np.ndarray], batch_size: int, window: int | None = None) -> None:
+        self.arrays = arrays
+        self.capacity = len(arrays[0])
+        self.window = self.capacity if window is None else window
+        self.batch_size = batch_size
+        self.count = 0
+        self.sources = [torch.from_numpy(a) for a in arrays]
+        self.batch = [torch.empty((batch_size, *src.shape[1:]), dtype=src.dtype) for src in self.sources]
+
+    @property
+    def size(self) -> int:
+        """Rows that can be drawn."""
+        return min(self.count, self.capacity, self.window)
+
+    def add(self, rows: list[np.ndarray]) -> None:
+        """Copy ``rows`` (one array per buffer array, the same length) in after the last row."""
+        n = len(rows[0])
+        idx = (self.count + np.arange(n)) % self.capacity
+        for dst, src in zip(self.arrays, rows, strict=True):
+            dst[idx] = src
+        self.count += n
+
+    def added(self, n: int = 1) -> None:
+        """The caller wrote ``n`` more rows in place (no ring)."""
+        self.count += n
+
+    def sample(self, rng: np.random.Generator) -> list[torch.Tensor]:
+        """One minibatch (the preallocated tensors, overwritten by the next call)."""
+        if self.count > self.capacity:  # a full ring: every slot is in the window
+            idx = rng.integers(0, self.capacity, self.batch_size)
+        else:
+            idx = rng.integers(max(0, self.count - self.window), self.count, self.batch_size)
+        index = torch.from_numpy(idx)
+        for src, out in zip(self.sources, self.batch, strict=True):
+            torch.index_select(src, 0, index, out=out)
+        return self.batch
+
+
 class OnlineDQN:
     """I independent DQN agents in one batched network, with their Adam optimiser and target network.
 
-    :meth:`update` is one gradient step of eq. (13) for every agent, the same steps as
+    The network is the learner's :class:`riskmarl.nets.AgentMLP` (:func:`dqn_net_spec`: the UAV
+    world's shared state, or a PettingZoo env's per-agent observations). :meth:`update` is one
+    gradient step of eq. (13) for every agent, the same steps as
     :meth:`riskmarl.learner.OfflineLearner.update` (loss, backward, per-agent clip, Adam, soft
-    target update).
+    target update); action masks and per-agent activity are optional inputs.
     """
 
-    def __init__(self, env_config: EnvConfig, config: OnlineDQNConfig, seed: int) -> None:
-        self.env_config = env_config
+    def __init__(self, env: EnvConfig | PZEnvSpec, config: OnlineDQNConfig, seed: int) -> None:
+        self.env = env
         self.config = config
-        self.spec = NetSpec(env_config.n_uavs, env_config.state_dim, env_config.n_actions, 1, config.hidden)
+        self.spec = dqn_net_spec(env, config.hidden)
         with torch.random.fork_rng(devices=[]):  # seeded initialisation without touching the global RNG
             torch.manual_seed(seed)
             self.net = AgentMLP(self.spec)
@@ -213,51 +280,69 @@ class OnlineDQN:
         self.params = list(self.net.parameters())
         self.target_params = list(self.target.parameters())
         self.optimizer = make_adam(self.params, config.lr, config.adam_eps)
-        self.taus = quantile_midpoints(1)  # [1]
 
     @torch.inference_mode()
-    def greedy(self, obs: np.ndarray) -> np.ndarray:
-        """``obs [B, S] -> actions [B, I]``: argmax of each agent's Q-values."""
-        values = self.net(torch.from_numpy(obs))  # [B, I, A, 1]
-        return values[..., 0].argmax(dim=-1).numpy()
+    def greedy(self, obs: np.ndarray, masks: np.ndarray | None = None) -> np.ndarray:
+        """``obs [B, S]`` (or ``[B, I, O]``) ``-> actions [B, I]``: each agent's argmax of its
+        Q-values, over its allowed actions where ``masks [B, I, A]`` (bool) is given."""
+        values = self.net(torch.from_numpy(obs))[..., 0]  # [B, I, A]
+        if masks is not None:
+            values = values.masked_fill(~torch.from_numpy(masks), -torch.inf)
+        return values.argmax(dim=-1).numpy()
 
-    def update(
+    def loss(
         self,
-        obs: torch.Tensor,  # [B, S]
+        obs: torch.Tensor,  # [B, S] or [B, I, O]
         actions: torch.Tensor,  # [B, I] int64
         rewards: torch.Tensor,  # [B] team reward
-        next_obs: torch.Tensor,  # [B, S]
-        dones: torch.Tensor,  # [B] float32, 1 = terminal (no bootstrapping)
+        next_obs: torch.Tensor,  # [B, S] or [B, I, O]
+        dones: torch.Tensor,  # [B] (or [B, I]: agent i's own termination) float32, 1 = no bootstrapping
+        next_masks: torch.Tensor | None = None,  # [B, I, A] bool: allowed next actions
+        weights: torch.Tensor | None = None,  # [B, I] float32: agent i acted (1) or had left (0)
     ) -> torch.Tensor:
-        """One gradient step of every agent on the DQN loss, eq. (13), then the soft target update.
+        """``sum_i L_i`` of eq. (13) with the team reward (a 0-d tensor with gradient)::
+
+            L_i = 0.5 mean_b w_bi ( r_b + gamma (1 - d_bi) max_{a' : m'_bi(a')} Q_i^target(s'_b, a')
+                                    - Q_i(s_b, a^i_b) )^2
+
+        built from :mod:`riskmarl.losses` as :func:`~riskmarl.losses.offline_loss` computes it for
+        ``N = 1``, independent learning and no conservative term (the same float operations, so
+        without masks, weights and per-agent dones it is that loss bit for bit): the target's
+        greedy next value (:func:`~riskmarl.losses.greedy_next_values`, over the allowed actions:
+        invalid-action masking, Huang and Ontanon 2020), the TD target
+        (:func:`~riskmarl.losses.td_target`) and the squared TD error
+        (:func:`~riskmarl.losses.squared_td_loss`). ``w_bi`` (default 1): agents that had left
+        carry no loss; ``d_bi``: per-agent dones enter as ``(1 - d_bi)`` on agent i's next value.
+        """
+        values = self.net(obs)  # [B, I, A, 1]
+        with torch.no_grad():
+            next_values = greedy_next_values(self.target(next_obs), None, next_masks)  # [B, I, 1]
+            if dones.dim() == 2:  # agent i's own termination
+                next_values = next_values * (1.0 - dones).unsqueeze(-1)
+                dones = torch.zeros_like(rewards)
+            target = td_target(rewards, next_values, dones, self.config.gamma)  # [B, I, 1]
+        td = squared_td_loss(action_values(values, actions), target)  # [B, I]
+        if weights is not None:
+            td = weights * td
+        return 0.5 * td.sum(dim=1).mean()
+
+    def update(self, *batch: torch.Tensor | None) -> torch.Tensor:
+        """One gradient step of every agent on :meth:`loss` (the arguments of :meth:`loss`), then
+        the soft target update ``theta' <- (1 - tau) theta' + tau theta``.
 
         Returns ``sum_i L_i`` (a 0-d tensor without gradient; reading it is left to the caller, so
         that the hot loop never waits on it).
         """
         cfg = self.config
-        values = self.net(obs)  # [B, I, A, 1]
-        with torch.no_grad():
-            target_next = self.target(next_obs)  # [B, I, A, 1]
-        terms = offline_loss(
-            values,
-            target_next,
-            actions,
-            rewards,
-            dones,
-            taus=self.taus,
-            gamma=cfg.gamma,
-            mixing="independent",
-            cql_alpha=0.0,
-            report_penalty=False,
-        )
+        loss = self.loss(*batch)  # type: ignore[arg-type]
         self.optimizer.zero_grad(set_to_none=True)
-        terms.total.backward()
+        loss.backward()
         if cfg.max_grad_norm > 0:
             clip_grad_norm_per_agent_(self.params, cfg.max_grad_norm)
         self.optimizer.step()
         with torch.no_grad():  # theta_target <- theta_target + tau (theta - theta_target)
             torch._foreach_lerp_(self.target_params, self.params, cfg.tau)  # type: ignore[arg-type]
-        return terms.total.detach()
+        return loss.detach()
 
     def policy_net(self) -> AgentMLP:
         """A standalone copy of the online network (for a policy file)."""
@@ -265,6 +350,10 @@ class OnlineDQN:
             net = AgentMLP(self.spec)
         net.load_state_dict({k: v.detach().clone() for k, v in self.net.state_dict().items()})
         return net
+
+    def policy(self, meta: dict[str, Any]) -> QPolicy:
+        """The final networks as a greedy policy (:mod:`riskmarl.policy`'s file format)."""
+        return QPolicy(self.policy_net(), self.env, 1.0, meta)
 
 
 def run_online_dqn(
@@ -307,7 +396,8 @@ def _train(agents: OnlineDQN, episodes: int, seed: int, on_episode: Callable[[in
        minibatch of the last ``buffer_size`` replay transitions, except at the step that ends an
        episode (the published code learns only while its episode is not done).
     """
-    env_config, config = agents.env_config, agents.config
+    env_config, config = agents.env, agents.config
+    assert isinstance(env_config, EnvConfig)
     warm = config.learning_starts
     n_steps = episodes * env_config.episode_length
     replay = Experience.empty(env_config, warm + n_steps)  # rows [0, warm): the warm-up
@@ -315,17 +405,16 @@ def _train(agents: OnlineDQN, episodes: int, seed: int, on_episode: Callable[[in
     rng = np.random.default_rng(seed)
     n_agents, n_actions, batch_size = env_config.n_uavs, env_config.n_actions, config.batch_size
     dones = np.zeros(warm + n_steps, np.float32)  # [rows] 1 = termination, for the TD targets
-    # Torch views of the replay (same memory, filled as the run goes) and the minibatch, gathered
-    # into preallocated tensors at every step.
-    arrays = (replay.observations, replay.actions, replay.rewards, replay.next_observations, dones)
-    sources = [torch.from_numpy(a) for a in arrays]
-    batch = [torch.empty((batch_size, *src.shape[1:]), dtype=src.dtype) for src in sources]
+    # The log is the replay (filled in place as the run goes): a window of its last buffer_size rows.
+    arrays = [replay.observations, replay.actions, replay.rewards, replay.next_observations, dones]
+    buffer = Replay(arrays, batch_size, config.buffer_size)
     obs, _ = env.reset(seed=seed)  # [1, S]
     for row in range(warm):  # -- warm-up: random actions, replay only (the env auto-resets) ------
         actions = rng.integers(0, n_actions, (1, n_agents))
         next_obs, reward, term, trunc, info = env.step(actions)
         replay.record(slice(row, row + 1), obs, actions, reward, term, trunc, info)
         dones[row] = 1.0 if term[0] else 0.0
+        buffer.added()
         obs = next_obs
     episode_return = 0.0
     for episode in range(episodes):
@@ -341,15 +430,13 @@ def _train(agents: OnlineDQN, episodes: int, seed: int, on_episode: Callable[[in
             next_obs, reward, term, trunc, info = env.step(actions[None, :])
             replay.record(slice(row, row + 1), obs, actions[None, :], reward, term, trunc, info)
             dones[row] = 1.0 if term[0] else 0.0
+            buffer.added()
             obs = next_obs
             episode_return += float(info["test_reward"][0])
             ended = bool(term[0] or trunc[0])
             # -- learn: one gradient step for every agent, on the last buffer_size transitions ----
             if not ended and row + 1 >= batch_size:
-                idx = torch.from_numpy(rng.integers(max(0, row + 1 - config.buffer_size), row + 1, batch_size))  # [B]
-                for src, out in zip(sources, batch, strict=True):
-                    torch.index_select(src, 0, idx, out=out)
-                agents.update(*batch)
+                agents.update(*buffer.sample(rng))
             if ended:
                 break
         if on_episode is not None:

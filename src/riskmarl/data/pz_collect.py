@@ -3,9 +3,11 @@
 The behaviours mean what they mean for the UAV env (:mod:`riskmarl.data.collect`):
 
 - ``online-dqn``: independent DQN, one Q-network per agent on **its own observation**, trained
-  online while it acts (:class:`PZOnlineDQN`); the dataset is the slice ``[start, start +
-  fraction)`` of its experience (default 16 % from the midpoint); its final networks are saved
-  beside the dataset as a policy file (:func:`~riskmarl.data.collect.behaviour_policy_path`).
+  online while it acts (:class:`riskmarl.data.online_dqn.OnlineDQN`, the UAV world's one, on
+  per-agent inputs with action masks); the dataset is the slice ``[start, start + fraction)`` of
+  its experience (default 16 % from the midpoint); its final networks are saved beside the
+  dataset as a policy file of :mod:`riskmarl.policy`'s format
+  (:func:`~riskmarl.data.collect.behaviour_policy_path`).
 - ``replay``: the same run, all of its experience.
 - ``random``: each agent's action uniform over its allowed actions
   (:func:`riskmarl.envs.pz.masked_random_actions`).
@@ -22,19 +24,11 @@ DQN's bookkeeping (exploration draws, replay insertion) is done on arrays. The o
 learns once per ``num_envs / updates_per_step`` transitions (``num_envs=1, updates_per_step=1``:
 the classic one step per transition). The data of a seed depend on ``num_envs``.
 
-**The online DQN** (Mnih et al. 2015; independent learners, Tan 1993). Agent i's loss is eq. (13)
-of the paper on its own observation ``o^i`` with the team reward ``r = sum_j r^j`` and action
-masks (invalid-action masking, Huang and Ontanon 2020: a maximum only over allowed actions)::
-
-    L_i = 0.5 mean_b w_bi ( r_b + gamma (1 - d_bi) max_{a' : m'_bi(a')} Q_i^target(o'^i_b, a')
-                            - Q_i(o^i_b, a^i_b) )^2
-
-with ``w_bi`` = 1 where agent i acted at that step (agents that had left carry no loss) and
-``d_bi`` = 1 where agent i's own episode terminated (a truncation bootstraps). The networks are
-stacked over agents (:class:`riskmarl.nets.BatchedLinear`), Adam (:func:`riskmarl.optim.make_adam`)
-is element-wise and the gradient norm is clipped per agent
-(:func:`riskmarl.optim.clip_grad_norm_per_agent_`), so one backward pass equals I separate DQNs;
-the target network follows ``theta' <- (1 - tau) theta' + tau theta`` every gradient step. A
+**The online DQN** (Mnih et al. 2015; independent learners, Tan 1993): agent i's loss is eq. (13)
+of the paper on its own observation ``o^i`` with the team reward ``r = sum_j r^j``, the maximum
+only over the allowed next actions, ``w_bi`` = 1 where agent i acted and ``d_bi`` = 1 where agent
+i's own episode terminated (a truncation bootstraps): :meth:`riskmarl.data.online_dqn.OnlineDQN.loss`.
+Its replay is :class:`riskmarl.data.online_dqn.Replay` (a ring of ``buffer_size`` rows). A
 warm-up of ``learning_starts`` transitions of random allowed actions fills the replay only (not the
 log), from waves reset with the run's seeds. Hyperparameters: :class:`~riskmarl.data.OnlineDQNConfig`.
 
@@ -47,10 +41,8 @@ arbitrary env are not known in advance).
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import hashlib
-import itertools
 import os
 import sys
 from collections.abc import Callable
@@ -59,7 +51,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 from tqdm.auto import tqdm
 
 from riskmarl import __version__
@@ -76,7 +67,7 @@ from riskmarl.data.collect import (
     slice_rows,
 )
 from riskmarl.data.dataset import FORMAT_NAME, FORMAT_VERSION, PZ_INFO_ARRAYS, OfflineDataset, save_dataset
-from riskmarl.data.online_dqn import OnlineDQNConfig
+from riskmarl.data.online_dqn import OnlineDQN, OnlineDQNConfig, Replay
 from riskmarl.envs.pz import (
     ActFn,
     EnvRef,
@@ -88,14 +79,11 @@ from riskmarl.envs.pz import (
 )
 from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.evaluate import memory_text
-from riskmarl.nets import BatchedLinear, NetSpec
-from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
+from riskmarl.policy import load_policy, policy_bytes
 from riskmarl.validation import check_int, check_number, check_seed
 
 #: Copies of the env stepped together by default (every behaviour).
 DEFAULT_NUM_ENVS = 16
-#: The policy file format (that of :mod:`riskmarl.policy`, with ``env`` instead of ``env_config``).
-POLICY_FORMAT, POLICY_VERSION = "riskmarl-policy", 1
 
 #: The per-row arrays of a run's log, in the dataset's names.
 _LOG_FIELDS = (
@@ -118,124 +106,6 @@ def pz_transition_bytes(spec: PZEnvSpec) -> int:
     two masks ``[I, A]`` (bool), actions (int64), the reward, two flags and the infos."""
     i, o, s, a = spec.n_agents, spec.obs_dim, spec.state_dim, spec.n_actions
     return 2 * 4 * i * o + 2 * 4 * s + 2 * i * a + 8 * i + 4 + 2 + i + 4 * i + i
-
-
-# ---------------------------------------------------------------------------------------- networks
-class PerAgentQNet(nn.Module):
-    """I MLPs on per-agent inputs: ``obs [B, I, O] -> values [B, I, A]``, ReLU hidden layers.
-
-    The parameters are those of :class:`riskmarl.nets.AgentMLP` with one quantile (``hidden.k``
-    and ``head`` :class:`~riskmarl.nets.BatchedLinear` layers, stacked over agents), so a state
-    dict moves between the two; only the input differs (agent i's own observation, not a shared
-    state). ``n_quantiles > 1`` (a learner's quantile head loaded from a policy file) gives the mean
-    of the N quantile values (eq. (19): the head's own risk measure).
-    """
-
-    def __init__(self, spec: NetSpec) -> None:
-        super().__init__()
-        self.spec = spec
-        dims = (spec.in_dim, *spec.hidden)
-        self.hidden = nn.ModuleList(BatchedLinear(spec.n_agents, a, b) for a, b in itertools.pairwise(dims))
-        self.head = BatchedLinear(spec.n_agents, dims[-1], spec.n_actions * spec.n_quantiles)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = obs.transpose(0, 1)  # [I, B, O]
-        for layer in self.hidden:
-            x = torch.relu(layer(x))
-        out = self.head(x)  # [I, B, A N]
-        i, b = out.shape[:2]
-        out = out.view(i, b, self.spec.n_actions, self.spec.n_quantiles).mean(dim=-1)
-        return out.transpose(0, 1)  # [B, I, A]
-
-
-def _masked_greedy(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    return values.masked_fill(~mask, -torch.inf).argmax(dim=-1)
-
-
-class PZOnlineDQN:
-    """I independent DQN agents on per-agent observations (see the module docstring): one stacked
-    network, its target network and one Adam."""
-
-    def __init__(self, spec: PZEnvSpec, config: OnlineDQNConfig, seed: int) -> None:
-        self.env_spec = spec
-        self.config = config
-        self.spec = NetSpec(spec.n_agents, spec.obs_dim, spec.n_actions, 1, config.hidden, per_agent_obs=True)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            self.net = PerAgentQNet(self.spec)
-        self.target = copy.deepcopy(self.net).requires_grad_(False)
-        self.params = list(self.net.parameters())
-        self.target_params = list(self.target.parameters())
-        self.optimizer = make_adam(self.params, config.lr, config.adam_eps)
-
-    @torch.inference_mode()
-    def greedy(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """``obs [B, I, O], mask [B, I, A] -> [B, I]``: each agent's best allowed action."""
-        values = self.net(torch.from_numpy(obs))
-        return _masked_greedy(values, torch.from_numpy(mask)).numpy()
-
-    def loss(
-        self,
-        obs: torch.Tensor,  # [B, I, O]
-        actions: torch.Tensor,  # [B, I] int64
-        rewards: torch.Tensor,  # [B] team reward
-        next_obs: torch.Tensor,  # [B, I, O]
-        next_mask: torch.Tensor,  # [B, I, A] bool
-        dones: torch.Tensor,  # [B, I] float32: agent i's episode terminated
-        weights: torch.Tensor,  # [B, I] float32: agent i acted
-    ) -> torch.Tensor:
-        """``sum_i L_i`` of the module docstring's loss (a 0-d tensor with gradient)."""
-        q = self.net(obs).gather(-1, actions.unsqueeze(-1)).squeeze(-1)  # [B, I]
-        with torch.no_grad():
-            next_max = self.target(next_obs).masked_fill(~next_mask, -torch.inf).amax(dim=-1)  # [B, I]
-            target = rewards.unsqueeze(-1) + self.config.gamma * (1.0 - dones) * next_max
-        return 0.5 * (weights * (target - q) ** 2).sum(dim=-1).mean()
-
-    def update(self, *batch: torch.Tensor) -> torch.Tensor:
-        """One gradient step of every agent on :meth:`loss`, then the soft target update."""
-        cfg = self.config
-        loss = self.loss(*batch)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if cfg.max_grad_norm > 0:
-            clip_grad_norm_per_agent_(self.params, cfg.max_grad_norm)
-        self.optimizer.step()
-        with torch.no_grad():  # theta_target <- theta_target + tau (theta - theta_target)
-            torch._foreach_lerp_(self.target_params, self.params, cfg.tau)  # type: ignore[arg-type]
-        return loss.detach()
-
-
-class _Replay:
-    """The last ``capacity`` transitions (a ring), as numpy arrays with torch views for minibatches."""
-
-    def __init__(self, spec: PZEnvSpec, capacity: int, batch_size: int) -> None:
-        i, o, a = spec.n_agents, spec.obs_dim, spec.n_actions
-        self.capacity, self.size, self.pos = capacity, 0, 0
-        self.arrays: list[np.ndarray] = [
-            np.zeros((capacity, i, o), np.float32),  # obs
-            np.zeros((capacity, i), np.int64),  # actions
-            np.zeros(capacity, np.float32),  # team rewards
-            np.zeros((capacity, i, o), np.float32),  # next obs
-            np.zeros((capacity, i, a), bool),  # next masks
-            np.zeros((capacity, i), np.float32),  # dones (agent terminated)
-            np.zeros((capacity, i), np.float32),  # weights (agent acted)
-        ]
-        self.sources = [torch.from_numpy(x) for x in self.arrays]
-        self.batch = [torch.empty((batch_size, *src.shape[1:]), dtype=src.dtype) for src in self.sources]
-
-    def add(self, rows: list[np.ndarray]) -> None:
-        n = len(rows[0])
-        idx = (self.pos + np.arange(n)) % self.capacity
-        for dst, src in zip(self.arrays, rows, strict=True):
-            dst[idx] = src
-        self.pos = int((self.pos + n) % self.capacity)
-        self.size = min(self.size + n, self.capacity)
-
-    def sample(self, rng: np.random.Generator) -> list[torch.Tensor]:
-        idx = torch.from_numpy(rng.integers(0, self.size, self.batch[0].shape[0]))
-        for src, out in zip(self.sources, self.batch, strict=True):
-            torch.index_select(src, 0, idx, out=out)
-        return self.batch
 
 
 # ---------------------------------------------------------------------------------------- the run
@@ -314,8 +184,8 @@ def _wave(
                     actions[live],
                     rewards[live],
                     nxt.obs[live],
-                    nxt.mask[live],
                     venv.agent_terminated[live].astype(np.float32),
+                    nxt.mask[live],
                     now.active[live].astype(np.float32),
                 ]
             )
@@ -384,9 +254,9 @@ def run_pz_online_dqn(
     num_envs: int = DEFAULT_NUM_ENVS,
     updates_per_step: int = 1,
     on_episodes: Callable[[int, np.ndarray], None] | None = None,
-) -> tuple[dict[str, np.ndarray], PZOnlineDQN]:
+) -> tuple[dict[str, np.ndarray], OnlineDQN]:
     """Train the agents online for ``episodes`` episodes (module docstring) and log every transition."""
-    agents = PZOnlineDQN(spec, config, seed)
+    agents = OnlineDQN(spec, config, seed)
     capacity = config.buffer_size
     need = capacity * (2 * 4 * spec.n_agents * spec.obs_dim + spec.n_agents * (spec.n_actions + 16) + 4)
     if need > MAX_COLLECT_BYTES:
@@ -394,7 +264,19 @@ def run_pz_online_dqn(
             f"dqn-buffer-size: {capacity} transitions of this env need about {memory_text(need)}; "
             f"allowed: a smaller buffer (at most {memory_text(MAX_COLLECT_BYTES)})"
         )
-    replay = _Replay(spec, capacity, config.batch_size)
+    i, o, a = spec.n_agents, spec.obs_dim, spec.n_actions
+    replay = Replay(  # the rows of OnlineDQN.loss: obs, actions, team rewards, next obs, dones, next masks, weights
+        [
+            np.zeros((capacity, i, o), np.float32),
+            np.zeros((capacity, i), np.int64),
+            np.zeros(capacity, np.float32),
+            np.zeros((capacity, i, o), np.float32),
+            np.zeros((capacity, i), np.float32),  # agent i terminated
+            np.zeros((capacity, i, a), bool),
+            np.zeros((capacity, i), np.float32),  # agent i acted
+        ],
+        config.batch_size,
+    )
     rng = np.random.default_rng(seed)
     threads = torch.get_num_threads()
     torch.set_num_threads(config.torch_threads)
@@ -427,79 +309,37 @@ def run_pz_online_dqn(
 
 
 # ---------------------------------------------------------------------------------------- policies
-def pz_policy_blob(net: PerAgentQNet, spec: PZEnvSpec, meta: dict[str, Any]) -> dict[str, Any]:
-    """A policy file's dict: the format of :mod:`riskmarl.policy` (``riskmarl-policy`` version 1,
-    ``net``, ``state_dict``, ``risk_level`` 1, ``risk`` ``mean``), with ``env`` (the
-    :class:`~riskmarl.envs.pz.PZEnvSpec`) in place of ``env_config`` (None) and
-    ``observations: "per-agent"``."""
-    return {
-        "format": POLICY_FORMAT,
-        "version": POLICY_VERSION,
-        "net": net.spec.to_dict(),
-        "risk_level": 1.0,
-        "risk": "mean",
-        "n_acting_fractions": 32,
-        "obs_box": None,
-        "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
-        "env_config": None,
-        "env": spec.to_dict(),
-        "observations": "per-agent",
-        "meta": dict(meta),
-    }
-
-
-def _blob_bytes(blob: dict[str, Any]) -> bytes:
-    import io
-
-    buf = io.BytesIO()
-    torch.save(blob, buf)
-    return buf.getvalue()
-
-
 def load_pz_policy(path: str | os.PathLike[str], spec: PZEnvSpec) -> ActFn:
-    """The greedy masked actor (``act(obs, mask) -> actions``) of a per-agent policy file (the one
-    ``online-dqn`` saves, :func:`pz_policy_blob`), checked against ``spec``: the same env (import
-    path, kwargs, package version) and network sizes. A fixed quantile head acts on the mean of its
-    quantiles; an implicit head is refused. Any problem raises :class:`CheckpointError` (one line)."""
+    """The greedy masked actor (``act(obs, mask) -> actions``) of a policy file with per-agent
+    observations (:func:`riskmarl.policy.load_policy`: the one ``online-dqn`` saves, a learner's,
+    or a file of the earlier PettingZoo behaviour-policy layout), checked against ``spec``: the
+    same env (import path, kwargs, package version, agents and sizes). Any problem raises
+    :class:`CheckpointError` (one line)."""
     from riskmarl.data.dataset import check_pz_env
-    from riskmarl.envs.pz import PZEnvSpec as Spec
     from riskmarl.errors import DatasetError
 
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such policy file")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise CheckpointError(f"{path}: not a riskmarl policy file ({type(exc).__name__}: {str(exc)[:120]})") from None
-    if not isinstance(blob, dict) or blob.get("format") != POLICY_FORMAT or blob.get("version") != POLICY_VERSION:
-        raise CheckpointError(f"{path}: format: expected {POLICY_FORMAT!r} version {POLICY_VERSION}")
-    if not isinstance(blob.get("env"), dict):
+    policy = load_policy(path)
+    found = policy.env_spec
+    if found is None:
         raise CheckpointError(
             f"{path}: a policy of the UAV env (env_config); allowed: a policy of the PettingZoo env {spec.text()}"
         )
     try:
-        check_pz_env(str(path), Spec.from_dict(blob["env"]), spec)
-        net_spec = NetSpec.from_dict(blob["net"])
-        if net_spec.head != "fixed" or not net_spec.per_agent_obs:
-            raise CheckpointError(
-                f"{path}: a network with head {net_spec.head!r}, per_agent_obs {net_spec.per_agent_obs}; "
-                "allowed: a fixed head on per-agent observations"
-            )
-        net = PerAgentQNet(net_spec)
-        net.load_state_dict(blob["state_dict"])
+        check_pz_env(str(path), found, spec)
     except DatasetError as exc:
         raise CheckpointError(str(exc)) from None
-    except (KeyError, TypeError, RuntimeError, ValueError) as exc:
-        raise CheckpointError(f"{path}: inconsistent policy file ({type(exc).__name__}: {str(exc)[:160]})") from None
-    net.eval()
-
-    @torch.inference_mode()
-    def act(obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        values = net(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32)))
-        return _masked_greedy(values, torch.from_numpy(mask)).numpy()
-
-    return act
+    net = policy.net.spec
+    if not net.per_agent_obs or (net.n_agents, net.in_dim, net.n_actions) != (
+        spec.n_agents,
+        spec.obs_dim,
+        spec.n_actions,
+    ):
+        raise CheckpointError(
+            f"{path}: a network of {net.n_agents} agents, inputs {net.in_dim}, {net.n_actions} actions, "
+            f"per_agent_obs {net.per_agent_obs}; allowed: per-agent observations of {spec.n_agents} agents, "
+            f"{spec.obs_dim} inputs, {spec.n_actions} actions"
+        )
+    return policy.act
 
 
 # ---------------------------------------------------------------------------------------- collection
@@ -581,7 +421,7 @@ def collect_pz_dataset(
                 "seed": seed,
                 "config": config.to_dict(),
             }
-            policy_file = (policy_path, _blob_bytes(pz_policy_blob(agents.net, spec, meta)))
+            policy_file = (policy_path, policy_bytes(agents.policy(meta)))
         else:
             act: ActFn | None = None
             epsilon = 1.0
@@ -686,12 +526,9 @@ def _no_more(behaviour: str, options: dict[str, Any]) -> None:
 
 __all__ = [
     "DEFAULT_NUM_ENVS",
-    "PZOnlineDQN",
-    "PerAgentQNet",
     "collect_pz_dataset",
     "epsilon_greedy",
     "load_pz_policy",
-    "pz_policy_blob",
     "pz_slice",
     "pz_transition_bytes",
     "run_pz_online_dqn",
