@@ -31,7 +31,7 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 import torch
@@ -39,7 +39,7 @@ from tqdm.auto import tqdm
 
 from riskmarl import __version__
 from riskmarl.data.dataset import FORMAT_NAME, FORMAT_VERSION, OfflineDataset, save_dataset
-from riskmarl.data.online_dqn import Experience, OnlineDQNConfig, run_online_dqn
+from riskmarl.data.online_dqn import Experience, OnlineDQN, OnlineDQNConfig, run_online_dqn
 from riskmarl.envs import EnvConfig, VectorUAVEnv, resolve
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import memory_text
@@ -201,6 +201,164 @@ def _bar(total: int, desc: str, unit: str, progress: bool) -> tqdm:  # type: ign
 
 
 # ---------------------------------------------------------------------------------------- collection
+class Stepper(Protocol):
+    """How one env kind steps the behaviours (the adapter :func:`collect` runs them through):
+    :class:`UAVStepper` here, :class:`riskmarl.data.pz_collect.PZStepper` for PettingZoo envs.
+
+    ``extra_options(behaviour)``: the env's own options of a behaviour with their defaults (each an
+    integer >= 1, recorded in ``metadata["behaviour"]``); ``algorithm`` / ``label``: how the online
+    DQN is named in the metadata and its policy file; ``check_episodes(episodes)`` and
+    ``max_rows(episodes)`` (the slice's ranges are checked against it before the run);
+    ``online_dqn`` and ``rollout`` run the behaviour (``(show_bar, report, desc)`` its progress);
+    ``policy(source)``: ``(act, metadata)`` of a policy option; ``dataset``: the slice of the log.
+    """
+
+    algorithm: str
+    label: str
+
+    def extra_options(self, behaviour: str) -> dict[str, int]: ...
+
+    def check_episodes(self, episodes: Any) -> None: ...
+
+    def max_rows(self, episodes: int) -> int: ...
+
+    def online_dqn(
+        self, config: OnlineDQNConfig, episodes: int, seed: int, extra: dict[str, int], progress: tuple[bool, Any]
+    ) -> tuple[Any, OnlineDQN]: ...
+
+    def rollout(
+        self, act: Any, epsilon: float, episodes: int, seed: int, extra: dict[str, int], progress: tuple[bool, Any]
+    ) -> Any: ...
+
+    def policy(self, source: Any) -> tuple[Any, dict[str, Any]]: ...
+
+    def dataset(
+        self, log: Any, behaviour_meta: dict[str, Any], fraction: float, start: float, episodes: int, seed: int
+    ) -> OfflineDataset: ...
+
+
+def collect(
+    stepper: Stepper,
+    out: str | os.PathLike[str],
+    behaviour: str = "online-dqn",
+    fraction: float | None = None,
+    start: float | None = None,
+    episodes: int = 300,
+    seed: int = 0,
+    progress: bool | ProgressFn = True,
+    **behaviour_options: Any,
+) -> Path:
+    """The behaviours, written once for every env (:func:`collect_dataset` has the arguments);
+    ``stepper`` steps the env (:class:`Stepper`)."""
+    if behaviour not in BEHAVIOURS:
+        raise ConfigError(f"behaviour: {behaviour!r} is not known; allowed: {', '.join(BEHAVIOURS)}")
+    stepper.check_episodes(episodes)
+    check_seed("seed", seed, episodes)
+    fraction, start = resolve_slice(behaviour, fraction, start)
+    slice_rows(stepper.max_rows(episodes), fraction, start)  # the ranges, before the run
+    out = Path(out)
+    report = progress if callable(progress) else None
+    show = (bool(progress) and report is None, report, f"collect {behaviour}")
+    options = dict(behaviour_options)
+    extra = {name: options.pop(name, default) for name, default in stepper.extra_options(behaviour).items()}
+    for name, value in extra.items():
+        check_int(name, value, 1)
+    behaviour_meta: dict[str, Any] = {"name": behaviour, **{k: int(v) for k, v in extra.items()}}
+    if behaviour in ("online-dqn", "replay"):
+        config = _dqn_config(options)
+        _no_more_options(behaviour, options, extra)
+        log, agents = stepper.online_dqn(config, episodes, seed, extra, show)
+        policy_path = behaviour_policy_path(out)
+        behaviour_meta.update(
+            algorithm=stepper.algorithm, config=config.to_dict(), shared_minibatch=True, policy_file=policy_path.name
+        )
+        meta = {
+            "source": "riskmarl collect (online-dqn behaviour policy)",
+            "label": stepper.label,
+            "dataset": out.name,
+            "episodes": episodes,
+            "seed": seed,
+            "config": config.to_dict(),
+        }
+        dataset = stepper.dataset(log, behaviour_meta, fraction, start, episodes, seed)
+        return _save_dataset_and_policy(dataset, out, policy_path, policy_bytes(agents.policy(meta)))
+    act = None
+    epsilon = 1.0
+    if behaviour in ("expert", "medium"):
+        source = options.pop("policy", None)
+        if source is None:
+            raise ConfigError("policy: missing; the expert and medium behaviours need a policy file (--policy FILE)")
+        epsilon = options.pop("epsilon", DEFAULT_EPSILON[behaviour])
+        check_number("epsilon", epsilon, 0.0, 1.0)
+        act, policy_meta = stepper.policy(source)
+        behaviour_meta.update(policy_meta, epsilon=float(epsilon))
+    _no_more_options(behaviour, options, extra)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        log = stepper.rollout(act, float(epsilon), episodes, seed, extra, show)
+    finally:
+        torch.set_num_threads(threads)
+    return save_dataset(stepper.dataset(log, behaviour_meta, fraction, start, episodes, seed), out)
+
+
+class UAVStepper:
+    """The UAV world's stepping: the online DQN's published loop (:func:`run_online_dqn`, one
+    env) and the batched rollouts (:func:`rollout`, ``rollout_batch`` episodes at once)."""
+
+    algorithm = "independent DQN (online), one Q-network per UAV on the full state"
+    label = "MA-DQN (online)"
+
+    def __init__(self, env: EnvConfig) -> None:
+        self.env = env
+
+    def extra_options(self, behaviour: str) -> dict[str, int]:
+        return {} if behaviour in ("online-dqn", "replay") else {"rollout_batch": DEFAULT_ROLLOUT_BATCH}
+
+    def check_episodes(self, episodes: Any) -> None:
+        check_episodes(self.env, episodes)
+
+    def max_rows(self, episodes: int) -> int:
+        return episodes * self.env.episode_length
+
+    def online_dqn(
+        self, config: OnlineDQNConfig, episodes: int, seed: int, extra: dict[str, int], progress: tuple[bool, Any]
+    ) -> tuple[Experience, OnlineDQN]:
+        show_bar, report, desc = progress
+        returns: list[float] = []
+        bar = _bar(episodes, desc, "episode", show_bar)
+
+        def on_episode(index: int, test_return: float) -> None:
+            returns.append(test_return)
+            bar.update(1)
+            bar.set_postfix(test_return=f"{test_return / 1000:.3f}", last10=f"{np.mean(returns[-10:]) / 1000:.3f}")
+            if report is not None:
+                report(index + 1, episodes)
+
+        try:
+            return run_online_dqn(self.env, config, episodes, seed, on_episode)
+        finally:
+            bar.close()
+
+    def rollout(
+        self, act: Any, epsilon: float, episodes: int, seed: int, extra: dict[str, int], progress: tuple[bool, Any]
+    ) -> Experience:
+        show_bar, report, desc = progress
+        log = rollout(self.env, act, episodes, seed, epsilon, extra["rollout_batch"], show_bar, desc)
+        if report is not None:
+            report(episodes, episodes)
+        return log
+
+    def policy(self, source: Any) -> tuple[ActFn, dict[str, Any]]:
+        policy, meta = _policy_option(source, self.env)
+        return policy.act, meta
+
+    def dataset(
+        self, log: Experience, behaviour_meta: dict[str, Any], fraction: float, start: float, episodes: int, seed: int
+    ) -> OfflineDataset:
+        return _slice_of(log, self.env, behaviour_meta, fraction, start, episodes, seed, __version__)
+
+
 def collect_dataset(
     env_config: EnvConfig | str,
     out: str | os.PathLike[str],
@@ -247,76 +405,7 @@ def collect_dataset(
     env = resolve(env_config) if isinstance(env_config, str) else env_config
     if not isinstance(env, EnvConfig):
         raise ConfigError(f"env_config: {env_config!r} is not an EnvConfig or a preset name")
-    if behaviour not in BEHAVIOURS:
-        raise ConfigError(f"behaviour: {behaviour!r} is not known; allowed: {', '.join(BEHAVIOURS)}")
-    check_episodes(env, episodes)
-    check_seed("seed", seed, episodes)
-    fraction, start = resolve_slice(behaviour, fraction, start)
-    slice_rows(episodes * env.episode_length, fraction, start)
-    out = Path(out)
-    report = progress if callable(progress) else None
-    show_bar = bool(progress) and report is None
-
-    behaviour_meta: dict[str, Any] = {"name": behaviour}
-    policy_file: tuple[Path, bytes] | None = None
-    if behaviour in ("online-dqn", "replay"):
-        config = _dqn_config(behaviour, behaviour_options)
-        returns: list[float] = []
-        bar = _bar(episodes, f"collect {behaviour}", "episode", show_bar)
-
-        def on_episode(index: int, test_return: float) -> None:
-            returns.append(test_return)
-            bar.update(1)
-            bar.set_postfix(test_return=f"{test_return / 1000:.3f}", last10=f"{np.mean(returns[-10:]) / 1000:.3f}")
-            if report is not None:
-                report(index + 1, episodes)
-
-        try:
-            log, agents = run_online_dqn(env, config, episodes, seed, on_episode)
-        finally:
-            bar.close()
-        policy_path = behaviour_policy_path(out)
-        behaviour_meta.update(
-            algorithm="independent DQN (online), one Q-network per UAV on the full state",
-            config=config.to_dict(),
-            shared_minibatch=True,
-            policy_file=policy_path.name,
-        )
-        meta = {
-            "source": "riskmarl collect (online-dqn behaviour policy)",
-            "label": "MA-DQN (online)",
-            "dataset": out.name,
-            "episodes": episodes,
-            "seed": seed,
-            "config": config.to_dict(),
-        }
-        policy_file = (policy_path, policy_bytes(QPolicy(agents.policy_net(), env, 1.0, meta)))
-    else:
-        rollout_batch = behaviour_options.pop("rollout_batch", DEFAULT_ROLLOUT_BATCH)
-        check_int("rollout_batch", rollout_batch, 1)
-        act: ActFn | None = None
-        epsilon = 1.0
-        if behaviour in ("expert", "medium"):
-            policy, policy_meta = _policy_option(behaviour_options, env)
-            epsilon = behaviour_options.pop("epsilon", DEFAULT_EPSILON[behaviour])
-            check_number("epsilon", epsilon, 0.0, 1.0)
-            act = policy.act
-            behaviour_meta.update(policy_meta, epsilon=float(epsilon))
-        _no_more_options(behaviour, behaviour_options)
-        behaviour_meta["rollout_batch"] = rollout_batch
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            log = rollout(env, act, episodes, seed, float(epsilon), rollout_batch, show_bar, f"collect {behaviour}")
-        finally:
-            torch.set_num_threads(threads)
-        if report is not None:
-            report(episodes, episodes)
-
-    dataset = _slice_of(log, env, behaviour_meta, fraction, start, episodes, seed, __version__)
-    if policy_file is None:
-        return save_dataset(dataset, out)
-    return _save_dataset_and_policy(dataset, out, *policy_file)
+    return collect(UAVStepper(env), out, behaviour, fraction, start, episodes, seed, progress, **behaviour_options)
 
 
 # ---------------------------------------------------------------------------------------- slices
@@ -424,22 +513,21 @@ def _save_dataset_and_policy(dataset: OfflineDataset, out: Path, policy_path: Pa
     return out
 
 
-def _dqn_config(behaviour: str, options: dict[str, Any]) -> OnlineDQNConfig:
+def _dqn_config(options: dict[str, Any]) -> OnlineDQNConfig:
+    """``config`` and any fields of :class:`OnlineDQNConfig` popped from ``options``."""
     config = options.pop("config", None)
     if config is None:
         config = OnlineDQNConfig()
     elif not isinstance(config, OnlineDQNConfig):
         raise ConfigError(f"config: {config!r} is not an OnlineDQNConfig")
-    names = {f.name for f in dataclasses.fields(OnlineDQNConfig)}
-    fields = {k: options.pop(k) for k in list(options) if k in names}
-    _no_more_options(behaviour, options, extra=sorted(names))
+    fields = {k: options.pop(k) for k in list(options) if k in _DQN_FIELDS}
     return dataclasses.replace(config, **fields) if fields else config
 
 
-def _policy_option(options: dict[str, Any], env: EnvConfig) -> tuple[QPolicy, dict[str, Any]]:
-    source = options.pop("policy", None)
-    if source is None:
-        raise ConfigError("policy: missing; the expert and medium behaviours need a policy file (--policy FILE)")
+_DQN_FIELDS = tuple(f.name for f in dataclasses.fields(OnlineDQNConfig))
+
+
+def _policy_option(source: Any, env: EnvConfig) -> tuple[QPolicy, dict[str, Any]]:
     meta: dict[str, Any] = {}
     if isinstance(source, QPolicy):
         policy = source
@@ -465,17 +553,17 @@ def _policy_option(options: dict[str, Any], env: EnvConfig) -> tuple[QPolicy, di
     return policy, meta
 
 
-def _no_more_options(behaviour: str, options: dict[str, Any], extra: list[str] | None = None) -> None:
+def _no_more_options(behaviour: str, options: dict[str, Any], extra: dict[str, int]) -> None:
+    """Refuse what is left of ``options`` (one line naming what the behaviour takes)."""
     if options:
-        allowed = {
-            "online-dqn": "config or fields of OnlineDQNConfig",
-            "replay": "config or fields of OnlineDQNConfig",
-            "random": "rollout_batch",
-            "expert": "policy, epsilon, rollout_batch",
-            "medium": "policy, epsilon, rollout_batch",
+        own = {
+            "online-dqn": [f"config or fields of OnlineDQNConfig ({', '.join(sorted(_DQN_FIELDS))})"],
+            "replay": [f"config or fields of OnlineDQNConfig ({', '.join(sorted(_DQN_FIELDS))})"],
+            "random": [],
+            "expert": ["policy", "epsilon"],
+            "medium": ["policy", "epsilon"],
         }[behaviour]
-        if extra:
-            allowed += f" ({', '.join(extra)})"
+        allowed = ", ".join([*extra, *own])
         raise ConfigError(f"{', '.join(sorted(options))}: unknown option of behaviour {behaviour}; allowed: {allowed}")
 
 
@@ -487,8 +575,11 @@ __all__ = [
     "MAX_COLLECT_BYTES",
     "Behaviour",
     "ProgressFn",
+    "Stepper",
+    "UAVStepper",
     "behaviour_policy_path",
     "check_episodes",
+    "collect",
     "collect_dataset",
     "cut_slice",
     "max_collect_episodes",

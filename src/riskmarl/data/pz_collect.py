@@ -41,7 +41,6 @@ arbitrary env are not known in advance).
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import os
 import sys
@@ -55,18 +54,14 @@ from tqdm.auto import tqdm
 
 from riskmarl import __version__
 from riskmarl.data.collect import (
-    BEHAVIOURS,
     COLLECT_COPIES,
-    DEFAULT_EPSILON,
     MAX_COLLECT_BYTES,
     ProgressFn,
-    _save_dataset_and_policy,
-    behaviour_policy_path,
-    resolve_slice,
+    collect,
     slice_metadata,
     slice_rows,
 )
-from riskmarl.data.dataset import FORMAT_NAME, FORMAT_VERSION, PZ_INFO_ARRAYS, OfflineDataset, save_dataset
+from riskmarl.data.dataset import FORMAT_NAME, FORMAT_VERSION, PZ_INFO_ARRAYS, OfflineDataset
 from riskmarl.data.online_dqn import OnlineDQN, OnlineDQNConfig, Replay
 from riskmarl.envs.pz import (
     ActFn,
@@ -79,8 +74,8 @@ from riskmarl.envs.pz import (
 )
 from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.evaluate import memory_text
-from riskmarl.policy import load_policy, policy_bytes
-from riskmarl.validation import check_int, check_number, check_seed
+from riskmarl.policy import load_policy
+from riskmarl.validation import check_int
 
 #: Copies of the env stepped together by default (every behaviour).
 DEFAULT_NUM_ENVS = 16
@@ -113,6 +108,8 @@ def pz_transition_bytes(spec: PZEnvSpec) -> int:
 Chooser = Callable[[PZBatch, int], np.ndarray]
 #: ``learn(rows)``: the valid transitions of one vector step (replay rows), after it.
 Learner = Callable[[list[np.ndarray]], None]
+#: ``on_episodes(episodes done, the wave's team returns)``, after each wave.
+WaveFn = Callable[[int, np.ndarray], None]
 
 
 class _Log:
@@ -343,6 +340,81 @@ def load_pz_policy(path: str | os.PathLike[str], spec: PZEnvSpec) -> ActFn:
 
 
 # ---------------------------------------------------------------------------------------- collection
+class PZStepper:
+    """A PettingZoo env's stepping for :func:`riskmarl.data.collect.collect`: waves of ``num_envs``
+    copies (:func:`run_waves`) for every behaviour; the online DQN takes ``updates_per_step``."""
+
+    algorithm = "independent DQN (online), one Q-network per agent on its own observation"
+    label = "independent DQN (online)"
+
+    def __init__(self, spec: PZEnvSpec) -> None:
+        self.spec = spec
+
+    def extra_options(self, behaviour: str) -> dict[str, int]:
+        dqn = behaviour in ("online-dqn", "replay")
+        return {"num_envs": DEFAULT_NUM_ENVS, **({"updates_per_step": 1} if dqn else {})}
+
+    def check_episodes(self, episodes: Any) -> None:
+        check_int("episodes", episodes, 1)  # the memory is checked as the run grows
+
+    def max_rows(self, episodes: int) -> int:
+        return 10**12  # the episodes' lengths are known only after the run
+
+    def _progress(self, episodes: int, progress: tuple[bool, ProgressFn | None, str]) -> tuple[Any, WaveFn]:
+        show_bar, report, desc = progress
+        bar = tqdm(
+            total=episodes, desc=desc, unit="episode", disable=not show_bar or not sys.stderr.isatty(), leave=False
+        )
+        returns: list[float] = []
+
+        def on_episodes(done: int, wave_returns: np.ndarray) -> None:
+            returns.extend(wave_returns.tolist())
+            bar.update(len(wave_returns))
+            bar.set_postfix(team_return=f"{np.mean(returns[-max(10, len(wave_returns)) :]):.3f}")
+            if report is not None:
+                report(done, episodes)
+
+        return bar, on_episodes
+
+    def online_dqn(
+        self, config: OnlineDQNConfig, episodes: int, seed: int, extra: dict[str, int], progress: Any
+    ) -> tuple[dict[str, np.ndarray], OnlineDQN]:
+        bar, on_episodes = self._progress(episodes, progress)
+        try:
+            num_envs, updates = extra["num_envs"], extra["updates_per_step"]
+            return run_pz_online_dqn(self.spec, config, episodes, seed, num_envs, updates, on_episodes)
+        finally:
+            bar.close()
+
+    def rollout(
+        self, act: ActFn | None, epsilon: float, episodes: int, seed: int, extra: dict[str, int], progress: Any
+    ) -> dict[str, np.ndarray]:
+        bar, on_episodes = self._progress(episodes, progress)
+        try:
+            choose = epsilon_greedy(act, lambda _: epsilon, np.random.default_rng(seed))
+            return run_waves(self.spec, episodes, seed, extra["num_envs"], choose, None, on_episodes)
+        finally:
+            bar.close()
+
+    def policy(self, source: Any) -> tuple[ActFn, dict[str, Any]]:
+        if callable(source):
+            return source, {"policy_file": None}
+        path = Path(source)
+        act = load_pz_policy(path, self.spec)
+        return act, {"policy_file": path.name, "policy_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+    def dataset(
+        self,
+        log: dict[str, np.ndarray],
+        behaviour_meta: dict[str, Any],
+        fraction: float,
+        start: float,
+        episodes: int,
+        seed: int,
+    ) -> OfflineDataset:
+        return pz_slice(log, self.spec, behaviour_meta, fraction, start, episodes, seed, __version__)
+
+
 def collect_pz_dataset(
     env: PZEnvSpec | EnvRef,
     out: str | os.PathLike[str],
@@ -356,7 +428,8 @@ def collect_pz_dataset(
 ) -> Path:
     """Run a behaviour policy in a PettingZoo env and save a slice of its transitions.
 
-    The arguments are those of :func:`riskmarl.data.collect_dataset`, with ``env`` a
+    The arguments are those of :func:`riskmarl.data.collect_dataset` (the behaviours are the same
+    code, :func:`riskmarl.data.collect.collect`), with ``env`` a
     :class:`~riskmarl.envs.pz.PZEnvSpec` (or an :class:`~riskmarl.envs.pz.EnvRef`, probed first).
     ``behaviour_options``: ``num_envs`` (copies stepped together, default :data:`DEFAULT_NUM_ENVS`)
     for every behaviour; ``online-dqn`` / ``replay``: ``config=OnlineDQNConfig(...)`` or its fields,
@@ -369,92 +442,7 @@ def collect_pz_dataset(
     spec = probe_env(env) if isinstance(env, EnvRef) else env
     if not isinstance(spec, PZEnvSpec):
         raise ConfigError(f"env: {env!r} is not a PZEnvSpec or an EnvRef")
-    if behaviour not in BEHAVIOURS:
-        raise ConfigError(f"behaviour: {behaviour!r} is not known; allowed: {', '.join(BEHAVIOURS)}")
-    check_int("episodes", episodes, 1)
-    check_seed("seed", seed, episodes)
-    fraction, start = resolve_slice(behaviour, fraction, start)
-    slice_rows(10**12, fraction, start)  # the ranges, before the run
-    out = Path(out)
-    options = dict(behaviour_options)
-    num_envs = options.pop("num_envs", DEFAULT_NUM_ENVS)
-    check_int("num_envs", num_envs, 1)
-    report = progress if callable(progress) else None
-    bar = tqdm(
-        total=episodes,
-        desc=f"collect {behaviour}",
-        unit="episode",
-        disable=not progress or report is not None or not sys.stderr.isatty(),
-        leave=False,
-    )
-    returns: list[float] = []
-
-    def on_episodes(done: int, wave_returns: np.ndarray) -> None:
-        returns.extend(wave_returns.tolist())
-        bar.update(len(wave_returns))
-        bar.set_postfix(team_return=f"{np.mean(returns[-max(10, len(wave_returns)) :]):.3f}")
-        if report is not None:
-            report(done, episodes)
-
-    behaviour_meta: dict[str, Any] = {"name": behaviour, "num_envs": int(num_envs)}
-    policy_file: tuple[Path, bytes] | None = None
-    try:
-        if behaviour in ("online-dqn", "replay"):
-            updates = options.pop("updates_per_step", 1)
-            check_int("updates_per_step", updates, 1)
-            config = _dqn_config(options)
-            _no_more(behaviour, options)
-            log, agents = run_pz_online_dqn(spec, config, episodes, seed, num_envs, updates, on_episodes)
-            policy_path = behaviour_policy_path(out)
-            behaviour_meta.update(
-                algorithm="independent DQN (online), one Q-network per agent on its own observation",
-                config=config.to_dict(),
-                updates_per_step=int(updates),
-                shared_minibatch=True,
-                policy_file=policy_path.name,
-            )
-            meta = {
-                "source": "riskmarl collect (online-dqn behaviour policy)",
-                "label": "independent DQN (online)",
-                "dataset": out.name,
-                "episodes": episodes,
-                "seed": seed,
-                "config": config.to_dict(),
-            }
-            policy_file = (policy_path, policy_bytes(agents.policy(meta)))
-        else:
-            act: ActFn | None = None
-            epsilon = 1.0
-            if behaviour in ("expert", "medium"):
-                source = options.pop("policy", None)
-                if source is None:
-                    raise ConfigError(f"policy: missing; the {behaviour} behaviour needs a policy file (--policy FILE)")
-                epsilon = options.pop("epsilon", DEFAULT_EPSILON[behaviour])
-                check_number("epsilon", epsilon, 0.0, 1.0)
-                if callable(source):
-                    act = source
-                    behaviour_meta["policy_file"] = None
-                else:
-                    act = load_pz_policy(source, spec)
-                    behaviour_meta["policy_file"] = Path(source).name
-                    behaviour_meta["policy_sha256"] = hashlib.sha256(Path(source).read_bytes()).hexdigest()
-                behaviour_meta["epsilon"] = float(epsilon)
-            _no_more(behaviour, options)
-            rng = np.random.default_rng(seed)
-            eps = float(epsilon)
-            threads = torch.get_num_threads()
-            torch.set_num_threads(1)
-            try:
-                choose = epsilon_greedy(act, lambda _: eps, rng)
-                log = run_waves(spec, episodes, seed, num_envs, choose, None, on_episodes)
-            finally:
-                torch.set_num_threads(threads)
-    finally:
-        bar.close()
-    dataset = pz_slice(log, spec, behaviour_meta, fraction, start, episodes, seed, __version__)
-    if policy_file is None:
-        return save_dataset(dataset, out)
-    return _save_dataset_and_policy(dataset, out, *policy_file)
+    return collect(PZStepper(spec), out, behaviour, fraction, start, episodes, seed, progress, **behaviour_options)
 
 
 def pz_slice(
@@ -501,31 +489,9 @@ def pz_slice(
     )
 
 
-def _dqn_config(options: dict[str, Any]) -> OnlineDQNConfig:
-    config = options.pop("config", None)
-    if config is None:
-        config = OnlineDQNConfig()
-    elif not isinstance(config, OnlineDQNConfig):
-        raise ConfigError(f"config: {config!r} is not an OnlineDQNConfig")
-    names = {f.name for f in dataclasses.fields(OnlineDQNConfig)}
-    fields = {k: options.pop(k) for k in list(options) if k in names}
-    return dataclasses.replace(config, **fields) if fields else config
-
-
-def _no_more(behaviour: str, options: dict[str, Any]) -> None:
-    if options:
-        allowed = {
-            "online-dqn": "num_envs, updates_per_step, config or fields of OnlineDQNConfig",
-            "replay": "num_envs, updates_per_step, config or fields of OnlineDQNConfig",
-            "random": "num_envs",
-            "expert": "num_envs, policy, epsilon",
-            "medium": "num_envs, policy, epsilon",
-        }[behaviour]
-        raise ConfigError(f"{', '.join(sorted(options))}: unknown option of behaviour {behaviour}; allowed: {allowed}")
-
-
 __all__ = [
     "DEFAULT_NUM_ENVS",
+    "PZStepper",
     "collect_pz_dataset",
     "epsilon_greedy",
     "load_pz_policy",
