@@ -16,6 +16,12 @@ Behaviours (``docs/datasets.md`` describes each):
 The rollouts that need no learning (random, expert, medium) step up to ``rollout_batch``
 episodes at once through the batched environment, with one forward pass per step for all of them.
 
+The behaviours are written once for every env (:func:`collect`: options, exploration rates,
+policy options, metadata, the slice and the files); what differs is the env's stepping, behind a
+small adapter (:class:`Stepper`): :class:`UAVStepper` here (the published one-env online loop,
+:func:`~riskmarl.data.online_dqn.run_online_dqn`, and the batched rollouts), and
+:class:`riskmarl.data.pz_collect.PZStepper` (waves of ``num_envs`` copies of a PettingZoo env).
+
 Files: the dataset is written first and the behaviour policy second, both atomically
 (:mod:`riskmarl.io`), with the policy's bytes on disk before the dataset is renamed into place, so
 a failure (a full disk, a kill) leaves neither new file and the previous ones intact. The whole
@@ -201,40 +207,41 @@ def _bar(total: int, desc: str, unit: str, progress: bool) -> tqdm:  # type: ign
 
 
 # ---------------------------------------------------------------------------------------- collection
+#: How a collection reports progress to its stepper: ``(show a bar, report, the bar's text)``.
+Progress = tuple[bool, ProgressFn | None, str]
+
+
 class Stepper(Protocol):
     """How one env kind steps the behaviours (the adapter :func:`collect` runs them through):
     :class:`UAVStepper` here, :class:`riskmarl.data.pz_collect.PZStepper` for PettingZoo envs.
 
     ``extra_options(behaviour)``: the env's own options of a behaviour with their defaults (each an
     integer >= 1, recorded in ``metadata["behaviour"]``); ``algorithm`` / ``label``: how the online
-    DQN is named in the metadata and its policy file; ``check_episodes(episodes)`` and
-    ``max_rows(episodes)`` (the slice's ranges are checked against it before the run);
-    ``online_dqn`` and ``rollout`` run the behaviour (``(show_bar, report, desc)`` its progress);
-    ``policy(source)``: ``(act, metadata)`` of a policy option; ``dataset``: the slice of the log.
+    DQN is named in the metadata and its policy file; ``env_entry`` / ``created_by``: the dataset's
+    metadata; ``check_episodes(episodes)`` returns the most rows the run can have (the slice is
+    checked against it before the run); ``online_dqn`` and ``rollout`` run the behaviour and return
+    the run's arrays by their dataset paths; ``policy(source)``: the actor of a policy option and
+    its metadata.
     """
 
     algorithm: str
     label: str
+    env_entry: dict[str, Any]
+    created_by: str
 
     def extra_options(self, behaviour: str) -> dict[str, int]: ...
 
-    def check_episodes(self, episodes: Any) -> None: ...
-
-    def max_rows(self, episodes: int) -> int: ...
+    def check_episodes(self, episodes: Any) -> int: ...
 
     def online_dqn(
-        self, config: OnlineDQNConfig, episodes: int, seed: int, extra: dict[str, int], progress: tuple[bool, Any]
-    ) -> tuple[Any, OnlineDQN]: ...
+        self, config: OnlineDQNConfig, episodes: int, seed: int, extra: dict[str, int], progress: Progress
+    ) -> tuple[dict[str, np.ndarray], OnlineDQN]: ...
 
     def rollout(
-        self, act: Any, epsilon: float, episodes: int, seed: int, extra: dict[str, int], progress: tuple[bool, Any]
-    ) -> Any: ...
+        self, act: Any, epsilon: float, episodes: int, seed: int, extra: dict[str, int], progress: Progress
+    ) -> dict[str, np.ndarray]: ...
 
     def policy(self, source: Any) -> tuple[Any, dict[str, Any]]: ...
-
-    def dataset(
-        self, log: Any, behaviour_meta: dict[str, Any], fraction: float, start: float, episodes: int, seed: int
-    ) -> OfflineDataset: ...
 
 
 def collect(
@@ -252,13 +259,13 @@ def collect(
     ``stepper`` steps the env (:class:`Stepper`)."""
     if behaviour not in BEHAVIOURS:
         raise ConfigError(f"behaviour: {behaviour!r} is not known; allowed: {', '.join(BEHAVIOURS)}")
-    stepper.check_episodes(episodes)
+    max_rows = stepper.check_episodes(episodes)
     check_seed("seed", seed, episodes)
     fraction, start = resolve_slice(behaviour, fraction, start)
-    slice_rows(stepper.max_rows(episodes), fraction, start)  # the ranges, before the run
+    slice_rows(max_rows, fraction, start)  # the ranges, before the run
     out = Path(out)
     report = progress if callable(progress) else None
-    show = (bool(progress) and report is None, report, f"collect {behaviour}")
+    show: Progress = (bool(progress) and report is None, report, f"collect {behaviour}")
     options = dict(behaviour_options)
     extra = {name: options.pop(name, default) for name, default in stepper.extra_options(behaviour).items()}
     for name, value in extra.items():
@@ -280,7 +287,7 @@ def collect(
             "seed": seed,
             "config": config.to_dict(),
         }
-        dataset = stepper.dataset(log, behaviour_meta, fraction, start, episodes, seed)
+        dataset = slice_dataset(log, stepper, behaviour_meta, fraction, start, episodes, seed, __version__)
         return _save_dataset_and_policy(dataset, out, policy_path, policy_bytes(agents.policy(meta)))
     act = None
     epsilon = 1.0
@@ -291,6 +298,10 @@ def collect(
         epsilon = options.pop("epsilon", DEFAULT_EPSILON[behaviour])
         check_number("epsilon", epsilon, 0.0, 1.0)
         act, policy_meta = stepper.policy(source)
+        behaviour_meta["policy_file"] = None
+        if isinstance(source, (str, os.PathLike)):
+            behaviour_meta["policy_file"] = Path(source).name
+            behaviour_meta["policy_sha256"] = hashlib.sha256(Path(source).read_bytes()).hexdigest()
         behaviour_meta.update(policy_meta, epsilon=float(epsilon))
     _no_more_options(behaviour, options, extra)
     threads = torch.get_num_threads()
@@ -299,7 +310,8 @@ def collect(
         log = stepper.rollout(act, float(epsilon), episodes, seed, extra, show)
     finally:
         torch.set_num_threads(threads)
-    return save_dataset(stepper.dataset(log, behaviour_meta, fraction, start, episodes, seed), out)
+    dataset = slice_dataset(log, stepper, behaviour_meta, fraction, start, episodes, seed, __version__)
+    return save_dataset(dataset, out)
 
 
 class UAVStepper:
@@ -309,21 +321,22 @@ class UAVStepper:
     algorithm = "independent DQN (online), one Q-network per UAV on the full state"
     label = "MA-DQN (online)"
 
+    created_by = "riskmarl.data.collect_dataset"
+
     def __init__(self, env: EnvConfig) -> None:
         self.env = env
+        self.env_entry = {"env_config": env.to_dict()}
 
     def extra_options(self, behaviour: str) -> dict[str, int]:
         return {} if behaviour in ("online-dqn", "replay") else {"rollout_batch": DEFAULT_ROLLOUT_BATCH}
 
-    def check_episodes(self, episodes: Any) -> None:
+    def check_episodes(self, episodes: Any) -> int:
         check_episodes(self.env, episodes)
-
-    def max_rows(self, episodes: int) -> int:
-        return episodes * self.env.episode_length
+        return int(episodes) * self.env.episode_length
 
     def online_dqn(
-        self, config: OnlineDQNConfig, episodes: int, seed: int, extra: dict[str, int], progress: tuple[bool, Any]
-    ) -> tuple[Experience, OnlineDQN]:
+        self, config: OnlineDQNConfig, episodes: int, seed: int, extra: dict[str, int], progress: Progress
+    ) -> tuple[dict[str, np.ndarray], OnlineDQN]:
         show_bar, report, desc = progress
         returns: list[float] = []
         bar = _bar(episodes, desc, "episode", show_bar)
@@ -336,27 +349,23 @@ class UAVStepper:
                 report(index + 1, episodes)
 
         try:
-            return run_online_dqn(self.env, config, episodes, seed, on_episode)
+            log, agents = run_online_dqn(self.env, config, episodes, seed, on_episode)
         finally:
             bar.close()
+        return log.arrays(), agents
 
     def rollout(
-        self, act: Any, epsilon: float, episodes: int, seed: int, extra: dict[str, int], progress: tuple[bool, Any]
-    ) -> Experience:
+        self, act: Any, epsilon: float, episodes: int, seed: int, extra: dict[str, int], progress: Progress
+    ) -> dict[str, np.ndarray]:
         show_bar, report, desc = progress
         log = rollout(self.env, act, episodes, seed, epsilon, extra["rollout_batch"], show_bar, desc)
         if report is not None:
             report(episodes, episodes)
-        return log
+        return log.arrays()
 
     def policy(self, source: Any) -> tuple[ActFn, dict[str, Any]]:
         policy, meta = _policy_option(source, self.env)
         return policy.act, meta
-
-    def dataset(
-        self, log: Experience, behaviour_meta: dict[str, Any], fraction: float, start: float, episodes: int, seed: int
-    ) -> OfflineDataset:
-        return _slice_of(log, self.env, behaviour_meta, fraction, start, episodes, seed, __version__)
 
 
 def collect_dataset(
@@ -454,12 +463,13 @@ def cut_slice(
         behaviour_meta["name"] = behaviour
     fraction, start = resolve_slice(behaviour_meta["name"], fraction, start)
     episodes, seed, version = int(info["episodes"]), meta["seed"], meta["package_version"]
-    return _slice_of(run, run.env_config, behaviour_meta, fraction, start, episodes, seed, version)
+    stepper = UAVStepper(run.env_config)
+    return slice_dataset(run.arrays(), stepper, behaviour_meta, fraction, start, episodes, seed, version)
 
 
-def _slice_of(
-    log: Experience | OfflineDataset,
-    env: EnvConfig,
+def slice_dataset(
+    arrays: dict[str, np.ndarray],
+    stepper: Stepper,
     behaviour_meta: dict[str, Any],
     fraction: float,
     start: float,
@@ -467,34 +477,25 @@ def _slice_of(
     seed: int,
     package_version: str,
 ) -> OfflineDataset:
-    """Rows ``[start, start + fraction)`` of the whole run ``log`` as a dataset, with its metadata."""
-    total = episodes * env.episode_length
+    """Rows ``[start, start + fraction)`` of a whole run (``arrays`` by their paths in the file) as
+    a dataset of the stepper's env, with its metadata."""
+    total = len(arrays["actions"])
     first_row, n_rows = slice_rows(total, fraction, start)
     rows = slice(first_row, first_row + n_rows)
-    dones = np.logical_or(log.terminals, log.truncations)
+    dones = np.logical_or(arrays["terminals"], arrays["truncations"])
     metadata: dict[str, Any] = {
         "format": FORMAT_NAME,
         "format_version": FORMAT_VERSION,
         "n_transitions": n_rows,
-        "env_config": env.to_dict(),
+        **stepper.env_entry,
         "behaviour": behaviour_meta,
         "slice": slice_metadata(fraction, start, first_row, n_rows, total, episodes, dones),
         "seed": seed,
         "package_version": package_version,
-        "created_by": "riskmarl.data.collect_dataset",
+        "created_by": stepper.created_by,
         "sha256": "",
     }
-    dataset = OfflineDataset(
-        observations=log.observations[rows].copy(),
-        actions=log.actions[rows].copy(),
-        rewards=log.rewards[rows].copy(),
-        next_observations=log.next_observations[rows].copy(),
-        terminals=log.terminals[rows].copy(),
-        truncations=log.truncations[rows].copy(),
-        infos={name: arr[rows].copy() for name, arr in log.infos.items()},
-        metadata=metadata,
-    )
-    return dataset
+    return OfflineDataset.from_arrays({path: arr[rows].copy() for path, arr in arrays.items()}, metadata)
 
 
 def _save_dataset_and_policy(dataset: OfflineDataset, out: Path, policy_path: Path, data: bytes) -> Path:
@@ -528,15 +529,7 @@ _DQN_FIELDS = tuple(f.name for f in dataclasses.fields(OnlineDQNConfig))
 
 
 def _policy_option(source: Any, env: EnvConfig) -> tuple[QPolicy, dict[str, Any]]:
-    meta: dict[str, Any] = {}
-    if isinstance(source, QPolicy):
-        policy = source
-        meta["policy_file"] = None
-    else:
-        path = Path(source)
-        policy = load_policy(path)
-        meta["policy_file"] = path.name
-        meta["policy_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+    policy = source if isinstance(source, QPolicy) else load_policy(source)
     spec = policy.net.spec
     for name, found, expected in (
         ("n_agents", spec.n_agents, env.n_uavs),
@@ -548,9 +541,10 @@ def _policy_option(source: Any, env: EnvConfig) -> tuple[QPolicy, dict[str, Any]
                 f"policy: network {name} is {found} but the environment needs {expected}; "
                 "allowed: a policy trained on this scenario"
             )
-    meta["policy_risk_level"] = policy.risk_level
-    meta["policy_meta"] = json.loads(json.dumps(policy.meta, default=str))
-    return policy, meta
+    return policy, {
+        "policy_risk_level": policy.risk_level,
+        "policy_meta": json.loads(json.dumps(policy.meta, default=str)),
+    }
 
 
 def _no_more_options(behaviour: str, options: dict[str, Any], extra: dict[str, int]) -> None:
@@ -585,6 +579,7 @@ __all__ = [
     "max_collect_episodes",
     "resolve_slice",
     "rollout",
+    "slice_dataset",
     "slice_metadata",
     "slice_rows",
     "transition_bytes",

@@ -138,6 +138,13 @@ class OfflineDataset:
         except (ValueError, KeyError, TypeError, AttributeError) as exc:  # ConfigError is a ValueError
             raise _fail("<dataset>", "metadata.env_config", "a valid EnvConfig", exc) from None
 
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> OfflineDataset:
+        """A dataset of ``arrays`` keyed by their paths in the file (``infos/NAME`` for the infos)."""
+        infos = {path.removeprefix("infos/"): arr for path, arr in arrays.items() if path.startswith("infos/")}
+        main = {path: arr for path, arr in arrays.items() if not path.startswith("infos/")}
+        return cls(**main, infos=infos, metadata=metadata)
+
     @property
     def n_transitions(self) -> int:
         """T, the number of rows."""
@@ -273,17 +280,7 @@ def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | PZEnvSp
         raise
     except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
         raise _fail(source, "file", "a readable riskmarl HDF5 dataset", f"{type(exc).__name__}: {exc}") from None
-    ds = OfflineDataset(
-        observations=arrays["observations"],
-        actions=arrays["actions"],
-        rewards=arrays["rewards"],
-        next_observations=arrays["next_observations"],
-        terminals=arrays["terminals"],
-        truncations=arrays["truncations"],
-        infos={k: arrays[f"infos/{k}"] for k in kind.info_names},
-        metadata=metadata,
-        **{k: arrays[k] for k in PZ_ARRAYS if k in arrays},
-    )
+    ds = OfflineDataset.from_arrays(arrays, metadata)
     validate_dataset(ds, source, expected_env)
     return ds
 

@@ -159,6 +159,11 @@ class Experience:
             {name: column[index] for name, column in self.infos.items()},
         )
 
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every array by its path in a dataset file (``infos/NAME`` for the infos)."""
+        main = ("observations", "actions", "rewards", "next_observations", "terminals", "truncations")
+        return {**{k: getattr(self, k) for k in main}, **{f"infos/{k}": v for k, v in self.infos.items()}}
+
     @classmethod
     def empty(cls, env_config: EnvConfig, n_rows: int) -> Experience:
         s, i = env_config.state_dim, env_config.n_uavs
@@ -200,14 +205,6 @@ class Experience:
 
 #: Per-step scalar infos of the environment kept in every dataset (all [T] float32).
 FLOAT_INFOS: tuple[str, ...] = ("mean_aoi", "sum_power", "sum_power_w", "penalty", "test_reward")
-
-
-def dqn_net_spec(env: EnvConfig | PZEnvSpec, hidden: tuple[int, ...]) -> NetSpec:
-    """The behaviour networks' shape: every UAV on the shared state ``[B, S]``, or every agent of a
-    PettingZoo env on its own observation ``[B, I, O]`` (``per_agent_obs``); one value per action."""
-    if isinstance(env, EnvConfig):
-        return NetSpec(env.n_uavs, env.state_dim, env.n_actions, 1, hidden)
-    return NetSpec(env.n_agents, env.obs_dim, env.n_actions, 1, hidden, per_agent_obs=True)
 
 
 class Replay:
@@ -262,8 +259,8 @@ class Replay:
 class OnlineDQN:
     """I independent DQN agents in one batched network, with their Adam optimiser and target network.
 
-    The network is the learner's :class:`riskmarl.nets.AgentMLP` (:func:`dqn_net_spec`: the UAV
-    world's shared state, or a PettingZoo env's per-agent observations). :meth:`update` is one
+    The network is the learner's :class:`riskmarl.nets.AgentMLP` (on the UAV world's shared state,
+    or a PettingZoo env's per-agent observations). :meth:`update` is one
     gradient step of eq. (13) for every agent, the same steps as
     :meth:`riskmarl.learner.OfflineLearner.update` (loss, backward, per-agent clip, Adam, soft
     target update); action masks and per-agent activity are optional inputs.
@@ -272,7 +269,10 @@ class OnlineDQN:
     def __init__(self, env: EnvConfig | PZEnvSpec, config: OnlineDQNConfig, seed: int) -> None:
         self.env = env
         self.config = config
-        self.spec = dqn_net_spec(env, config.hidden)
+        if isinstance(env, EnvConfig):  # every UAV on the shared state [B, S]
+            self.spec = NetSpec(env.n_uavs, env.state_dim, env.n_actions, 1, config.hidden)
+        else:  # every agent on its own observation [B, I, O]
+            self.spec = NetSpec(env.n_agents, env.obs_dim, env.n_actions, 1, config.hidden, per_agent_obs=True)
         with torch.random.fork_rng(devices=[]):  # seeded initialisation without touching the global RNG
             torch.manual_seed(seed)
             self.net = AgentMLP(self.spec)

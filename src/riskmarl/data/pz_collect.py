@@ -41,7 +41,6 @@ arbitrary env are not known in advance).
 
 from __future__ import annotations
 
-import hashlib
 import os
 import sys
 from collections.abc import Callable
@@ -52,16 +51,14 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from riskmarl import __version__
 from riskmarl.data.collect import (
     COLLECT_COPIES,
     MAX_COLLECT_BYTES,
+    Progress,
     ProgressFn,
     collect,
-    slice_metadata,
-    slice_rows,
 )
-from riskmarl.data.dataset import FORMAT_NAME, FORMAT_VERSION, PZ_INFO_ARRAYS, OfflineDataset
+from riskmarl.data.dataset import PZ_INFO_ARRAYS
 from riskmarl.data.online_dqn import OnlineDQN, OnlineDQNConfig, Replay
 from riskmarl.envs.pz import (
     ActFn,
@@ -347,20 +344,21 @@ class PZStepper:
     algorithm = "independent DQN (online), one Q-network per agent on its own observation"
     label = "independent DQN (online)"
 
+    created_by = "riskmarl.data.pz_collect.collect_pz_dataset"
+
     def __init__(self, spec: PZEnvSpec) -> None:
         self.spec = spec
+        self.env_entry = {"env": spec.to_dict()}
 
     def extra_options(self, behaviour: str) -> dict[str, int]:
         dqn = behaviour in ("online-dqn", "replay")
         return {"num_envs": DEFAULT_NUM_ENVS, **({"updates_per_step": 1} if dqn else {})}
 
-    def check_episodes(self, episodes: Any) -> None:
+    def check_episodes(self, episodes: Any) -> int:
         check_int("episodes", episodes, 1)  # the memory is checked as the run grows
-
-    def max_rows(self, episodes: int) -> int:
         return 10**12  # the episodes' lengths are known only after the run
 
-    def _progress(self, episodes: int, progress: tuple[bool, ProgressFn | None, str]) -> tuple[Any, WaveFn]:
+    def _progress(self, episodes: int, progress: Progress) -> tuple[Any, WaveFn]:
         show_bar, report, desc = progress
         bar = tqdm(
             total=episodes, desc=desc, unit="episode", disable=not show_bar or not sys.stderr.isatty(), leave=False
@@ -377,7 +375,7 @@ class PZStepper:
         return bar, on_episodes
 
     def online_dqn(
-        self, config: OnlineDQNConfig, episodes: int, seed: int, extra: dict[str, int], progress: Any
+        self, config: OnlineDQNConfig, episodes: int, seed: int, extra: dict[str, int], progress: Progress
     ) -> tuple[dict[str, np.ndarray], OnlineDQN]:
         bar, on_episodes = self._progress(episodes, progress)
         try:
@@ -387,7 +385,7 @@ class PZStepper:
             bar.close()
 
     def rollout(
-        self, act: ActFn | None, epsilon: float, episodes: int, seed: int, extra: dict[str, int], progress: Any
+        self, act: ActFn | None, epsilon: float, episodes: int, seed: int, extra: dict[str, int], progress: Progress
     ) -> dict[str, np.ndarray]:
         bar, on_episodes = self._progress(episodes, progress)
         try:
@@ -397,22 +395,7 @@ class PZStepper:
             bar.close()
 
     def policy(self, source: Any) -> tuple[ActFn, dict[str, Any]]:
-        if callable(source):
-            return source, {"policy_file": None}
-        path = Path(source)
-        act = load_pz_policy(path, self.spec)
-        return act, {"policy_file": path.name, "policy_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
-
-    def dataset(
-        self,
-        log: dict[str, np.ndarray],
-        behaviour_meta: dict[str, Any],
-        fraction: float,
-        start: float,
-        episodes: int,
-        seed: int,
-    ) -> OfflineDataset:
-        return pz_slice(log, self.spec, behaviour_meta, fraction, start, episodes, seed, __version__)
+        return (source if callable(source) else load_pz_policy(source, self.spec)), {}
 
 
 def collect_pz_dataset(
@@ -445,57 +428,12 @@ def collect_pz_dataset(
     return collect(PZStepper(spec), out, behaviour, fraction, start, episodes, seed, progress, **behaviour_options)
 
 
-def pz_slice(
-    log: dict[str, np.ndarray],
-    spec: PZEnvSpec,
-    behaviour_meta: dict[str, Any],
-    fraction: float,
-    start: float,
-    episodes: int,
-    seed: int,
-    package_version: str,
-) -> OfflineDataset:
-    """Rows ``[start, start + fraction)`` of the whole run ``log`` as a PettingZoo dataset."""
-    total = len(log["actions"])
-    first_row, n_rows = slice_rows(total, fraction, start)
-    rows = slice(first_row, first_row + n_rows)
-    dones = np.logical_or(log["terminals"], log["truncations"])
-    metadata: dict[str, Any] = {
-        "format": FORMAT_NAME,
-        "format_version": FORMAT_VERSION,
-        "n_transitions": n_rows,
-        "env": spec.to_dict(),
-        "behaviour": behaviour_meta,
-        "slice": slice_metadata(fraction, start, first_row, n_rows, total, episodes, dones),
-        "seed": seed,
-        "package_version": package_version,
-        "created_by": "riskmarl.data.pz_collect.collect_pz_dataset",
-        "sha256": "",
-    }
-    cut = {k: np.ascontiguousarray(v[rows]) for k, v in log.items()}
-    return OfflineDataset(
-        observations=cut["observations"],
-        actions=cut["actions"],
-        rewards=cut["rewards"],
-        next_observations=cut["next_observations"],
-        terminals=cut["terminals"],
-        truncations=cut["truncations"],
-        infos={k: cut[f"infos/{k}"] for k in PZ_INFO_ARRAYS},
-        metadata=metadata,
-        states=cut["states"],
-        next_states=cut["next_states"],
-        action_masks=cut["action_masks"],
-        next_action_masks=cut["next_action_masks"],
-    )
-
-
 __all__ = [
     "DEFAULT_NUM_ENVS",
     "PZStepper",
     "collect_pz_dataset",
     "epsilon_greedy",
     "load_pz_policy",
-    "pz_slice",
     "pz_transition_bytes",
     "run_pz_online_dqn",
     "run_waves",

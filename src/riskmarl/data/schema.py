@@ -178,13 +178,7 @@ class DatasetKind:
         return isinstance(env, PZEnvSpec) == (self.env_key == "env")
 
 
-class _EnvShapeError(Exception):
-    """The stored env is not even an object."""
-
-
 def _uav_env(stored: Any) -> tuple[EnvConfig, dict[str, int]]:
-    if not isinstance(stored, dict):
-        raise _EnvShapeError(repr(stored))
     env = EnvConfig.from_dict(stored)
     return env, {"S": env.state_dim, "I": env.n_uavs}
 
@@ -323,10 +317,10 @@ def validate_dataset(
     if not isinstance(meta["slice"], dict):
         raise _fail(source, "metadata.slice", "an object", repr(meta["slice"])[:80])
     field_name = f"metadata.{kind.env_key}"
+    if not isinstance(meta[kind.env_key], dict):
+        raise _fail(source, field_name, "an object", repr(meta[kind.env_key]))
     try:
         env, env_dims = kind.parse_env(meta[kind.env_key])
-    except _EnvShapeError as exc:
-        raise _fail(source, field_name, "an object", exc) from None
     except (ValueError, TypeError, KeyError, AttributeError, OverflowError) as exc:  # Config/EnvSpecError: ValueError
         valid = "a valid EnvConfig" if kind.env_key == "env_config" else "a valid PettingZoo env spec"
         raise _fail(source, field_name, valid, exc) from None
@@ -406,25 +400,3 @@ def check_env(source: str, found: EnvConfig, expected: EnvConfig) -> None:
     for key in want:
         if want[key] != got.get(key):
             raise _fail(source, f"env_config.{key}", json.dumps(want[key])[:120], json.dumps(got.get(key))[:120])
-
-
-__all__ = [
-    "CANONICAL_ORDER",
-    "FORMAT_NAME",
-    "FORMAT_VERSION",
-    "INFO_ARRAYS",
-    "KINDS",
-    "MAIN_ARRAYS",
-    "PZ_ARRAYS",
-    "PZ_INFO_ARRAYS",
-    "READABLE_VERSIONS",
-    "REQUIRED_METADATA",
-    "TEXT_LIMIT",
-    "DatasetKind",
-    "arrays_sha256",
-    "check_env",
-    "check_pz_env",
-    "dataset_kind",
-    "printable",
-    "validate_dataset",
-]
