@@ -16,11 +16,8 @@ Behaviours (``docs/datasets.md`` describes each):
 The rollouts that need no learning (random, expert, medium) step up to ``rollout_batch``
 episodes at once through the batched environment, with one forward pass per step for all of them.
 
-The behaviours are written once for every env (:func:`collect`: options, exploration rates,
-policy options, metadata, the slice and the files); what differs is the env's stepping, behind a
-small adapter (:class:`Stepper`): :class:`UAVStepper` here (the published one-env online loop,
-:func:`~riskmarl.data.online_dqn.run_online_dqn`, and the batched rollouts), and
-:class:`riskmarl.data.pz_collect.PZStepper` (waves of ``num_envs`` copies of a PettingZoo env).
+The behaviours are written once for every env (:func:`collect`); the env's stepping is behind a
+small adapter (:class:`Stepper`: :class:`UAVStepper`, :class:`riskmarl.data.pz_collect.PZStepper`).
 
 Files: the dataset is written first and the behaviour policy second, both atomically
 (:mod:`riskmarl.io`), with the policy's bytes on disk before the dataset is renamed into place, so

@@ -211,11 +211,10 @@ class Replay:
     """The one replay buffer: minibatches of the last ``window`` of the rows written into
     ``arrays`` (each ``[capacity, ...]``), gathered through torch views into preallocated tensors.
 
-    Rows arrive by :meth:`add` (copied in, a ring once ``count > capacity``; then ``window`` is
-    the whole ring) or are written in place by the caller, who then calls :meth:`added` (the UAV
-    run's log, which is its own replay: nothing is copied). A minibatch draws
-    ``rng.integers(max(0, count - window), count, batch_size)`` (a full ring:
-    ``rng.integers(0, capacity, batch_size)``), the same indices for every agent.
+    Rows are copied in by :meth:`add` (a ring once ``count > capacity``) or written in place by
+    the caller, who calls :meth:`added` (the UAV run's log is its own replay). A minibatch draws
+    ``rng.integers(max(0, count - window), count, batch_size)`` (a full ring: ``rng.integers(0,
+    capacity, batch_size)``), the same indices for every agent.
     """
 
     def __init__(self, arrays: list[np.ndarray], batch_size: int, window: int | None = None) -> None:
