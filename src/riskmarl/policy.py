@@ -241,7 +241,7 @@ class QPolicy:
         """The UAV scenario it acts in; ConfigError for a policy of a PettingZoo env (:attr:`env_spec`)."""
         if not isinstance(self.env, EnvConfig):
             raise ConfigError(
-                f"policy: acts in the PettingZoo env {self.env.ref.text}, not in a UAV scenario; "
+                f"policy: acts in the PettingZoo env {self.env.ref.text()}, not in a UAV scenario; "
                 "allowed here: a policy trained on a UAV dataset"
             )
         return self.env
@@ -292,42 +292,120 @@ class QPolicy:
 
 
 class ParallelPolicy:
-    """A :class:`QPolicy` for the PettingZoo ``ParallelEnv`` (:func:`riskmarl.envs.make`):
-    ``policy(observations) -> actions``, both dicts keyed by agent name.
+    """A :class:`QPolicy` for its env's PettingZoo ``ParallelEnv`` API: ``policy(observations,
+    infos=None) -> actions``, both dicts keyed by agent name, one action for every agent in
+    ``observations`` (an agent that has left the episode is absent from both; with ``env`` given,
+    every agent not in ``env.agents`` is, such as one whose final observation the last step returned).
 
-    Every agent of the UAV env observes the full state, so the joint action is computed once
-    from any agent's observation (they are equal; this is checked) and each agent receives its
-    own entry. Agents are matched to the policy's agent index by their position in
-    ``agents`` (default: ``uav_0 .. uav_{I-1}``, the env's ``possible_agents``)::
+    The agents are the policy's env's (:func:`riskmarl.envs.meta.env_meta`: ``uav_0 .. uav_{I-1}``
+    for the UAV world, ``possible_agents`` of a PettingZoo env); ``agents`` renames them, matched by
+    position. How the dict becomes the network's input follows the network:
 
-        env = riskmarl.envs.make("paper-2uav")
+    - **shared state** (the UAV world: every agent observes the full state): the joint action is
+      computed once from any agent's observation (they must be equal; this is checked);
+    - **per-agent observations** (``NetSpec.per_agent_obs``, a PettingZoo env's policy): one
+      ``[1, I, O]`` row as the env's test episodes build it (:func:`riskmarl.envs.pz.fill_agent_rows`:
+      each observation flattened and zero-padded to ``O``; a dict observation read as its
+      ``observation`` entry and its ``action_mask``), and the env's action masks where it gives
+      them: from the observations, from ``infos[agent]["action_mask"]`` (pass ``infos``), or from
+      ``env.action_mask(agent)`` (pass the ``env``). An agent absent from ``observations`` gets a
+      zero row that allows only action 0, as in the test episodes, and no action.
+
+    ``env`` (optional, the env being played): where method masks are read and, when an observation
+    has to be flattened, its space (without it a copy of the policy's env is built for the spaces)::
+
+        env = riskmarl.envs.make("paper-2uav")          # or policy.env_spec.ref.make() for a PettingZoo env
         policy = ParallelPolicy(load_policy("runs/ccqr/policy.pt"))
         obs, infos = env.reset(seed=0)
         while env.agents:
-            obs, rewards, terms, truncs, infos = env.step(policy(obs))
+            obs, rewards, terms, truncs, infos = env.step(policy(obs, infos))
     """
 
-    def __init__(self, policy: QPolicy, agents: list[str] | None = None) -> None:
+    def __init__(self, policy: QPolicy, agents: list[str] | None = None, env: Any = None) -> None:
+        from riskmarl.envs.meta import env_meta
+
         n = policy.net.spec.n_agents
         self.policy = policy
-        self.agents = list(agents) if agents is not None else [f"uav_{i}" for i in range(n)]
+        self.agents = list(agents) if agents is not None else list(env_meta(policy.env).agents)
         if len(self.agents) != n:
             raise ConfigError(f"agents: {len(self.agents)} names for a policy of {n} agents; allowed: {n} names")
+        self._index = {agent: k for k, agent in enumerate(self.agents)}
+        self.env = env
+        self.per_agent = policy.net.spec.per_agent_obs
+        spec = policy.env_spec
+        if self.per_agent and spec is None:
+            raise ConfigError(
+                "policy: a network with per-agent observations needs its env's spec; found a UAV scenario"
+            )
+        if spec is not None and spec.mask_source == "method" and env is None:
+            raise ConfigError(
+                f"env: {spec.ref.text()} gives its action masks by env.action_mask(agent); allowed: "
+                "ParallelPolicy(policy, env=THE_ENV)"
+            )
+        if spec is not None:
+            sizes = np.asarray(spec.action_sizes)
+            #: The mask of an agent the env gives none: its own actions (padded actions never).
+            self._own = np.arange(spec.n_actions)[None, :] < sizes[:, None]  # [I, A]
 
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, int]:
+    def __call__(self, observations: dict[str, Any], infos: dict[str, Any] | None = None) -> dict[str, int]:
         if not observations:
             return {}
         unknown = sorted(set(observations) - set(self.agents))
         if unknown:
             raise ConfigError(f"observations: unknown agents {unknown}; allowed: {self.agents}")
+        if self.env is not None:  # an agent that has just left still has its final observation
+            live = set(self.env.agents)
+            observations = {agent: obs for agent, obs in observations.items() if agent in live}
+            if not observations:
+                return {}
+        joint = self._per_agent(observations, infos) if self.per_agent else self._shared(observations)  # [I]
+        return {agent: int(joint[self._index[agent]]) for agent in observations}
+
+    def _shared(self, observations: dict[str, Any]) -> np.ndarray:
         states = [np.asarray(o, dtype=np.float32) for o in observations.values()]
         state = states[0]
         if any(not np.array_equal(s, state) for s in states[1:]):
             raise ConfigError(
                 "observations: the agents' observations differ; this policy expects the shared full state"
             )
-        joint = self.policy.act(state[None, :])[0]  # [I]
-        return {agent: int(joint[self.agents.index(agent)]) for agent in observations}
+        return self.policy.act(state[None, :])[0]
+
+    def _per_agent(self, observations: dict[str, Any], infos: dict[str, Any] | None) -> np.ndarray:
+        from riskmarl.envs.pz import fill_agent_rows
+
+        spec = self.policy.env_spec
+        assert spec is not None
+        if spec.mask_source == "info" and infos is None:
+            raise ConfigError(
+                f"infos: {spec.ref.text()} gives its action masks in infos[agent]['action_mask']; allowed: "
+                "policy(observations, infos)"
+            )
+        obs = np.zeros((1, spec.n_agents, spec.obs_dim), dtype=np.float32)
+        masks = np.zeros((1, spec.n_agents, spec.n_actions), dtype=bool)
+        masks[0, :, 0] = True  # agents that have left: only action 0
+        env = self.env if self.env is not None else _SpacesOf(spec)
+        try:
+            fill_agent_rows(spec, self._index, self._own, env, observations, infos or {}, obs[0], masks[0])
+        except (ValueError, TypeError, KeyError) as exc:
+            raise ConfigError(
+                f"observations: do not fit {spec.ref.text()} ({type(exc).__name__}: {str(exc)[:100]}); allowed: "
+                f"the observations of that env, of sizes {list(spec.obs_sizes)}"
+            ) from None
+        return self.policy.act(obs, masks)[0]
+
+
+class _SpacesOf:
+    """The observation spaces of a PettingZoo env's spec, from a copy built on first use (what
+    :func:`~riskmarl.envs.pz.fill_agent_rows` reads of an env to flatten an observation)."""
+
+    def __init__(self, spec: PZEnvSpec) -> None:
+        self.spec = spec
+        self._env: Any = None
+
+    def observation_space(self, agent: str) -> Any:
+        if self._env is None:
+            self._env = self.spec.ref.make()
+        return self._env.observation_space(agent)
 
 
 def check_obs_box(box: Any, state_dim: int, n_agents: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:

@@ -527,35 +527,7 @@ class VectorEnv:
     def _fill(self, batch: PZBatch, e: int, env: Any, obs: dict[str, Any], infos: dict[str, Any]) -> None:
         """Row ``e`` of ``batch`` from one copy's observation and info dicts."""
         spec, index = self.spec, self._index
-        source = spec.mask_source
-        for agent, value in obs.items():
-            k = index[agent]
-            if source == "obs":
-                if isinstance(value, dict):
-                    mask = value.get("action_mask")
-                    value = value["observation"]
-                else:
-                    mask = None
-            elif source == "info":
-                mask = (infos.get(agent) or {}).get("action_mask")
-            elif source == "method":
-                try:
-                    mask = env.action_mask(agent)
-                except Exception:  # an agent that has just left may have no mask
-                    mask = None
-            else:
-                mask = None
-            size = spec.obs_sizes[k]
-            arr = np.asarray(value, dtype=np.float32).reshape(-1)
-            if arr.size != size:
-                arr = np.asarray(spaces.flatten(_obs_space(env.observation_space(agent))[0], value), np.float32)
-            batch.obs[e, k, :size] = arr
-            if mask is None:
-                batch.mask[e, k] = self._own[k]
-            else:
-                m = np.asarray(mask).astype(bool).reshape(-1)
-                batch.mask[e, k] = False
-                batch.mask[e, k, : spec.action_sizes[k]] = m[: spec.action_sizes[k]]
+        fill_agent_rows(spec, index, self._own, env, obs, infos, batch.obs[e], batch.mask[e])
         for agent in env.agents:
             batch.active[e, index[agent]] = True
         if spec.state_source == "state":
@@ -578,6 +550,51 @@ class VectorEnv:
             e, k = np.argwhere(bad)[0]
             raise ActionError(f"action of {self.spec.agents[k]} (copy {e}): {acts[e, k]} is outside [0, {high[k]})")
         return acts.astype(np.int64, copy=False)
+
+
+def fill_agent_rows(
+    spec: PZEnvSpec,
+    index: dict[str, int],
+    own: np.ndarray,
+    env: Any,
+    obs: dict[str, Any],
+    infos: dict[str, Any],
+    obs_out: np.ndarray,
+    mask_out: np.ndarray,
+) -> None:
+    """The agents' rows of one copy from its observation and info dicts (the module docstring):
+    ``obs_out [I, O]`` and ``mask_out [I, A]`` are written for every agent in ``obs`` (``index``:
+    agent name -> row; ``own [I, A]``: the mask of an agent the env gives none); other rows are
+    left as they are."""
+    source = spec.mask_source
+    for agent, value in obs.items():
+        k = index[agent]
+        if source == "obs":
+            if isinstance(value, dict):
+                mask = value.get("action_mask")
+                value = value["observation"]
+            else:
+                mask = None
+        elif source == "info":
+            mask = (infos.get(agent) or {}).get("action_mask")
+        elif source == "method":
+            try:
+                mask = env.action_mask(agent)
+            except Exception:  # an agent that has just left may have no mask
+                mask = None
+        else:
+            mask = None
+        size = spec.obs_sizes[k]
+        arr = np.asarray(value, dtype=np.float32).reshape(-1)
+        if arr.size != size:
+            arr = np.asarray(spaces.flatten(_obs_space(env.observation_space(agent))[0], value), np.float32)
+        obs_out[k, :size] = arr
+        if mask is None:
+            mask_out[k] = own[k]
+        else:
+            m = np.asarray(mask).astype(bool).reshape(-1)
+            mask_out[k] = False
+            mask_out[k, : spec.action_sizes[k]] = m[: spec.action_sizes[k]]
 
 
 # ---------------------------------------------------------------------------------------- acting
@@ -661,6 +678,7 @@ __all__ = [
     "PZEnvSpec",
     "RandomActor",
     "VectorEnv",
+    "fill_agent_rows",
     "make_vector",
     "masked_argmax",
     "masked_random_actions",
