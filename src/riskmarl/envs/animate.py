@@ -32,7 +32,7 @@ import math
 import os
 import shutil
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -579,6 +579,42 @@ def _bar(total: int, progress: bool) -> Any:
     return tqdm(total=total, desc="render", unit="frame", disable=not progress or not sys.stderr.isatty(), leave=False)
 
 
+def check_animation(out: str | os.PathLike[str], fps: int, frames: int) -> Path:
+    """The file of an animation of ``frames`` frames at ``fps``, checked before any drawing: a
+    ``.gif`` or ``.mp4`` (:func:`check_output`), 1 to 100 fps, 1 to :data:`MAX_FRAMES` frames."""
+    path = check_output(out)
+    if path.suffix.lower() not in ANIMATION_SUFFIXES:
+        raise ConfigError(f"out: {path.name}: an animation is written as .gif or .mp4")
+    check_int("fps", fps, 1, 100)
+    if frames < 1:
+        raise ConfigError("episodes: no episode to draw; allowed: at least one")
+    if frames > MAX_FRAMES:
+        raise ConfigError(f"episodes: {frames} frames; allowed: at most {MAX_FRAMES} frames in one animation")
+    return path
+
+
+def write_movie(
+    fig: Figure, path: Path, fps: int, frames: Iterable[Any], total: int, dpi: int, progress: bool = True
+) -> Path:
+    """Grab ``fig`` once per item of ``frames`` (an iterable that redraws the figure before it yields
+    each frame) into the animation ``path`` checked by :func:`check_animation`: a GIF (matplotlib's
+    ``PillowWriter``) or an MP4 (``FFMpegWriter``), written atomically; ``total`` frames for the
+    progress bar. :func:`write_animation` and the env-frame animations of :mod:`riskmarl.envs.frames`
+    both write through it."""
+    from matplotlib.animation import FFMpegWriter, PillowWriter
+
+    writer: Any = PillowWriter(fps=fps) if path.suffix.lower() == ".gif" else FFMpegWriter(fps=fps)
+    bar = _bar(total, progress)
+    try:
+        with _suffixed_atomic(path) as tmp, writer.saving(fig, str(tmp), dpi):
+            for _ in frames:
+                writer.grab_frame()
+                bar.update(1)
+    finally:
+        bar.close()
+    return path
+
+
 def write_animation(
     episodes: Sequence[Episode],
     out: str | os.PathLike[str],
@@ -589,31 +625,33 @@ def write_animation(
     """Every frame (steps 0 .. T) of each episode, one after the other, as ``out`` (.gif or .mp4):
     ``sum(T + 1)`` frames at ``fps`` frames per second, :data:`ANIMATION_INCHES` at
     :data:`ANIMATION_DPI`. The header names the episode (``title``, episode k of K, its seed)."""
-    from matplotlib.animation import FFMpegWriter, PillowWriter
-
-    path = check_output(out)
-    if path.suffix.lower() not in ANIMATION_SUFFIXES:
-        raise ConfigError(f"out: {path.name}: an animation is written as .gif or .mp4")
-    check_int("fps", fps, 1, 100)
-    if not episodes:
-        raise ConfigError("episodes: no episode to draw; allowed: at least one")
     frames = sum(e.steps + 1 for e in episodes)
-    if frames > MAX_FRAMES:
-        raise ConfigError(f"episodes: {frames} frames; allowed: at most {MAX_FRAMES} frames in one animation")
+    path = check_animation(out, fps, frames)
     view = animation_figure(episodes[0].config)
     view.freeze()
-    writer: Any = PillowWriter(fps=fps) if path.suffix.lower() == ".gif" else FFMpegWriter(fps=fps)
-    bar = _bar(frames, progress)
-    try:
-        with _suffixed_atomic(path) as tmp, writer.saving(view.fig, str(tmp), ANIMATION_DPI):
-            for k, episode in enumerate(episodes):
-                heading = f"{title + ': ' if title else ''}episode {k + 1} of {len(episodes)} (seed {episode.seed})"
-                for step in range(episode.steps + 1):
-                    view.draw(episode.frame(step), heading)
-                    writer.grab_frame()
-                    bar.update(1)
-    finally:
-        bar.close()
+
+    def draw() -> Iterator[None]:
+        for k, episode in enumerate(episodes):
+            heading = f"{title + ': ' if title else ''}episode {k + 1} of {len(episodes)} (seed {episode.seed})"
+            for step in range(episode.steps + 1):
+                view.draw(episode.frame(step), heading)
+                yield None
+
+    return write_movie(view.fig, path, fps, draw(), frames, ANIMATION_DPI, progress)
+
+
+def check_png(out: str | os.PathLike[str]) -> Path:
+    """The file of a filmstrip, checked before any drawing: a ``.png`` (:func:`check_output`)."""
+    path = check_output(out)
+    if path.suffix.lower() != FILMSTRIP_SUFFIX:
+        raise ConfigError(f"out: {path.name}: a filmstrip is written as .png")
+    return path
+
+
+def save_png(fig: Figure, path: Path, dpi: int = FILMSTRIP_DPI) -> Path:
+    """``fig`` saved atomically as the PNG ``path`` (checked by :func:`check_png`) at ``dpi``."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
     return path
 
 
@@ -625,13 +663,8 @@ def write_filmstrip(
     dpi: int = FILMSTRIP_DPI,
 ) -> Path:
     """:func:`filmstrip_figure` saved as the PNG ``out`` (:func:`filmstrip_size` at ``dpi``)."""
-    path = check_output(out)
-    if path.suffix.lower() != FILMSTRIP_SUFFIX:
-        raise ConfigError(f"out: {path.name}: a filmstrip is written as .png")
-    fig = filmstrip_figure(episodes, steps, title)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi)
-    return path
+    path = check_png(out)
+    return save_png(filmstrip_figure(episodes, steps, title), path, dpi)
 
 
 # ====================================================================================== human mode
@@ -687,7 +720,9 @@ __all__ = [
     "HumanViewer",
     "animation_figure",
     "cell_axis_labels",
+    "check_animation",
     "check_output",
+    "check_png",
     "check_steps",
     "default_steps",
     "ffmpeg_available",
@@ -697,7 +732,9 @@ __all__ = [
     "play",
     "play_bytes",
     "replay",
+    "save_png",
     "status_text",
     "write_animation",
     "write_filmstrip",
+    "write_movie",
 ]
