@@ -261,3 +261,40 @@ def test_help_explains_the_command(capsys: pytest.CaptureFixture[str]) -> None:
     for needle in ("--reference", "--risk", "--episodes", "--seed", "--out", "--no-progress", "frontier.csv",
                    "frontier.png", "implicit quantile head", "cvar:A with A <= xi", "bootstrap", "skipped"):
         assert needle in text, needle
+
+
+def _rows_without_violations() -> list[dict[str, object]]:
+    rows: list[dict[str, object]] = []
+    for run in ("a", "b"):
+        for risk, ret in (("mean", -60.0), ("cvar:0.5", -62.0)):
+            rows.append(
+                {"run": run, "role": "frontier", "algo": "ma-ccqr", "risk": risk, "violations_pct": math.nan,
+                 "return_avg": ret, "return_cvar": ret - 30}
+            )
+    rows.append({"run": "r", "role": "reference", "algo": "ma-bc", "risk": "mean", "return_avg": -65.0,
+                 "return_cvar": -90.0})  # violations left out, as an env without them reports
+    return rows
+
+
+def test_without_violations_the_figure_shows_the_returns_against_the_measure() -> None:
+    from riskmarl.envs.meta import EnvMeta
+    from riskmarl.frontier import frontier_json, has_violations
+
+    meta = EnvMeta(kind="pettingzoo", name="spread", agents=("agent_0", "agent_1"))
+    summary = summarise(_rows_without_violations())
+    assert not has_violations(summary)
+    fig = frontier_figure(summary, ["mean", "cvar:0.5"], meta=meta)
+    left, right = fig.axes
+    for ax, expected in ((left, [-60.0, -62.0]), (right, [-90.0, -92.0])):
+        (line,) = [ln for ln in ax.lines if len(ln.get_xdata()) == 2]  # type: ignore[arg-type]
+        assert list(line.get_xdata()) == [0.0, 1.0] and list(line.get_ydata()) == expected
+        assert [t.get_text() for t in ax.get_xticklabels()] == ["mean", "cvar:0.5"]
+        labels = " ".join([ax.get_xlabel(), ax.get_ylabel(), ax.get_title()])
+        assert "/ 1000" not in labels and "UAV" not in labels and "risk region" not in labels
+    assert left.get_ylabel() == "average return" and "risk measure" in left.get_xlabel()
+    # the UAV world keeps its units and its violation axis
+    uav = frontier_figure(summarise([{**r, "violations_pct": 3.0} for r in _rows_without_violations()]), ["mean"])
+    assert uav.axes[0].get_ylabel() == "average return / 1000" and "risk region" in uav.axes[0].get_xlabel()
+    # strict JSON: the missing violations are left out, not NaN
+    text = json.dumps(frontier_json(_rows_without_violations()), allow_nan=False)
+    assert "violations_pct" not in text and "NaN" not in text

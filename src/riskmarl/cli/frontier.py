@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import MAX_ROLLOUT_BYTES, TEST_SEED, memory_text
 from riskmarl.risk import RISK_FORMS, parse_risk_list
+
+if TYPE_CHECKING:
+    from riskmarl.envs.meta import EnvMeta
 
 HELP = """\
 what it does:
@@ -30,9 +35,14 @@ outputs (DIR may exist; every file is written atomically):
   DIR/frontier.csv   one row per run and measure: run, seed (the training seed, empty if unknown),
                      risk, return_avg, return_cvar (CVaR_0.15), violations_pct, mean_aoi,
                      sum_power_w, then algo, head, role (frontier / reference), return_cvar_05,
-                     return_cvar_25, episodes, test_seed, policy_sha256; returns divided by 1000
+                     return_cvar_25, episodes, test_seed, policy_sha256; returns in the env's
+                     units (the UAV world's divided by 1000); a metric the env does not define
+                     (violations without --violation-info, AoI and power off the UAV world) is empty
   DIR/frontier.png   two panels: average return and CVaR_0.15 of the return against violations,
-  DIR/frontier.pdf   a group's measures connected in the order of --risk; references as stars
+  DIR/frontier.pdf   a group's measures connected in the order of --risk; references as stars;
+                     for an env without violations, the two returns against the risk measure
+  --json             prints the rows as strict JSON instead of the table (no NaN: a metric
+                     without a value is left out)
 
 examples:
   riskmarl frontier results/quick/runs/algo=ma-ccqr-iqn__* results/quick/runs/algo=ma-ccqr__* \
@@ -100,17 +110,21 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         ),
     )
     p.add_argument("--title", default="", help="title of the figure (default none)")
+    p.add_argument("--json", action="store_true", help="print the rows as JSON (strict: no NaN) instead of the table")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (it shows only on a terminal)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from riskmarl.cli.evaluate import resolve_policy
+    from riskmarl.data.dataset import printable
     from riskmarl.experiments.report import markdown_table
     from riskmarl.frontier import (
         TABLE_COLUMNS,
         FrontierRun,
         Role,
+        frontier_json,
+        has_violations,
         run_frontier,
         summarise,
         summary_table,
@@ -128,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
         for text in given:
             policy, source = resolve_policy(text)
             runs.append(FrontierRun(text, policy, role, file_sha256(source)))
+    meta = _env_meta(runs, args.violation_info)
     start = time.perf_counter()
     rows = run_frontier(
         runs,
@@ -139,14 +154,36 @@ def run(args: argparse.Namespace) -> int:
         violation_info=args.violation_info,
     )
     wall = time.perf_counter() - start
-    written = write_frontier(out, rows, measures, args.title)
-    pettingzoo = any(run.policy.env_spec is not None for run in runs)
-    units = "returns in the env's own units" if pettingzoo else "returns / 1000"
+    written = write_frontier(out, rows, measures, args.title, meta)
+    if args.json:
+        print(json.dumps({"rows": frontier_json(rows), "written": [str(p) for p in written]}, indent=2,
+                         allow_nan=False))
+        return 0
+    units = f"returns {meta.return_unit}" if meta.return_unit else "returns in the env's own units"
     print(markdown_table(TABLE_COLUMNS, summary_table(summarise(rows), measures)))
     print(
         f"{len(rows)} rollouts of {args.episodes} test episodes (seeds {args.seed} .. "
         f"{args.seed + args.episodes - 1}) in {wall:.1f} s; {units}, mean ± half-width of the 95 % "
         "bootstrap interval over the runs"
     )
+    if not has_violations(summarise(rows)):
+        print(
+            f"no violations: {printable(meta.name, 120)} defines none (--violation-info KEY names an info flag); "
+            "the figure shows the returns against the risk measure"
+        )
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
+
+
+def _env_meta(runs: list[Any], violation_info: str | None) -> EnvMeta:
+    """The env metadata of the runs' policies (their return unit must agree: one figure's axes)."""
+    from riskmarl.envs.meta import env_meta
+
+    metas = [env_meta(r.policy.env, violation_info if r.policy.env_spec is not None else None) for r in runs]
+    units = sorted({m.return_unit for m in metas})
+    if len(units) > 1:
+        raise ConfigError(
+            f"RUN: the runs report returns in different units ({', '.join(repr(u) for u in units)}: a UAV world "
+            "and another env); allowed: runs of envs that share one figure's axes"
+        )
+    return metas[0]
