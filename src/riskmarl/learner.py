@@ -912,6 +912,10 @@ class RunState:
         summary = _summary(config, self.sha, self.history, self.best, self.folder.path)
         if self.spec is not None:  # returns in the env's own units; no AoI / power
             summary["env"] = self.spec.ref.text()
+        from riskmarl.envs.meta import env_meta
+
+        units = env_meta(self.env)  # the returns' unit: "/ 1000" for the UAV world, none for other envs
+        summary["return_unit"], summary["return_label"] = units.return_unit, units.return_label("return")
         summary["device"] = str(self.device)
         self.folder.write_summary(summary)
         return summary

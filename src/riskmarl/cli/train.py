@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
 import warnings
@@ -28,8 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "pass over the shuffled dataset followed by a greedy evaluation on fixed test episodes of "
             "the dataset's scenario. The run folder receives config.json, metrics.csv, checkpoints/, "
             "policy.pt, summary.json (and TensorBoard events). At the end it prints the final and the best "
-            "epoch's test metrics (returns divided by 1000), where the run folder and the policy file are, and "
-            "the training and evaluation time; --json prints summary.json instead. See docs/training.md."
+            "epoch's test metrics (returns in the env's units: the UAV world's divided by 1000), where the run "
+            "folder and the policy file are, and the training and evaluation time; --json prints summary.json "
+            "instead (strict JSON: a metric without a value is null). See docs/training.md."
         ),
     )
     p.add_argument("--algo", required=True, help=f"algorithm preset; known: {', '.join(ALGORITHMS)}")
@@ -81,28 +83,48 @@ def run(args: argparse.Namespace) -> int:
     with _divergence_warnings_as_lines(), refusals_name(CLI_OPTIONS):
         summary = train(config, args.out, resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json.dumps(strict_json(summary), indent=2, allow_nan=False))
     else:
         print(summary_text(summary))
     return 0
 
 
-#: The columns of the readable summary: label, metrics row key, format.
+#: The columns of the readable summary: label (the returns' with the env's unit added), metrics row
+#: key, format. A column without a value in any row (violations of an env that defines none, AoI and
+#: power off the UAV world) is left out.
 SUMMARY_COLUMNS = (
-    ("return / 1000", "return_avg", "{:.4f}"),
-    ("CVaR_0.15 / 1000", "return_cvar", "{:.4f}"),
+    ("return", "return_avg", "{:.4f}"),
+    ("CVaR_0.15", "return_cvar", "{:.4f}"),
     ("violations", "violations_pct", "{:.2f} %"),
     ("mean AoI", "mean_aoi", "{:.2f}"),
     ("sum power", "sum_power_w", "{:.4g} W"),
 )
+#: The columns that are returns, labelled with the env's unit (``summary["return_unit"]``).
+RETURN_KEYS = ("return_avg", "return_cvar")
 
 
-#: The columns for a run on a PettingZoo env: returns in its own units, violations from --violation-info.
-PZ_SUMMARY_COLUMNS = (
-    ("return", "return_avg", "{:.4f}"),
-    ("CVaR_0.15", "return_cvar", "{:.4f}"),
-    ("violations", "violations_pct", "{:.2f} %"),
-)
+def return_unit(summary: dict[str, Any]) -> str:
+    """The unit of a summary's returns: its ``return_unit`` (:meth:`EnvMeta.return_label`), or for a
+    summary.json written before it, ``/ 1000`` (the UAV world) unless it names a PettingZoo env."""
+    unit = summary.get("return_unit")
+    if isinstance(unit, str):
+        return unit
+    return "" if "env" in summary else "/ 1000"
+
+
+def _has_value(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def strict_json(value: Any) -> Any:
+    """``value`` with every NaN or infinite float replaced by None (``null``: strict JSON)."""
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [strict_json(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def _seconds(value: float) -> str:
@@ -110,8 +132,9 @@ def _seconds(value: float) -> str:
 
 
 def summary_text(summary: dict[str, Any]) -> str:
-    """The end of ``riskmarl train``: the final and the best epoch's test metrics (returns divided by
-    1000, as the paper reports them), the run folder, the policy file and the time spent."""
+    """The end of ``riskmarl train``: the final and the best epoch's test metrics (returns in the
+    env's units: the UAV world's divided by 1000, as the paper reports them; only the metrics the env
+    defines), the run folder, the policy file and the time spent."""
     folder = Path(summary["out_dir"])
     epochs = summary["epochs"]
     lines = [
@@ -123,11 +146,18 @@ def summary_text(summary: dict[str, Any]) -> str:
         rows.append((f"final (epoch {summary['final']['epoch']})", summary["final"]))
     if summary["best"]:
         rows.append((f"best (epoch {summary['best']['epoch']}, highest {summary['select_by']})", summary["best"]))
-    columns = SUMMARY_COLUMNS if "env" not in summary else PZ_SUMMARY_COLUMNS
+    unit = return_unit(summary)
+    columns = [
+        (f"{head} {unit}" if unit and key in RETURN_KEYS else head, key, fmt)
+        for head, key, fmt in SUMMARY_COLUMNS
+        if key in RETURN_KEYS or any(_has_value(row.get(key)) for _, row in rows)
+    ]
     if "env" in summary:
         lines[0] += f" (env {summary['env']})"
     if rows:
-        cells = [[fmt.format(row[key]) for _, key, fmt in columns] for _, row in rows]
+        cells = [
+            [fmt.format(row[key]) if _has_value(row.get(key)) else "n/a" for _, key, fmt in columns] for _, row in rows
+        ]
         first = max(len(label) for label, _ in rows)
         widths = [max(len(head), *(len(c[i]) for c in cells)) for i, (head, _, _) in enumerate(columns)]
         head = "  ".join(h.rjust(w) for (h, _, _), w in zip(columns, widths, strict=True))
