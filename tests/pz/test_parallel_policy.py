@@ -82,3 +82,11 @@ def _fields(spec: object) -> dict[str, object]:
     from dataclasses import fields
 
     return {f.name: getattr(spec, f.name) for f in fields(spec)}  # type: ignore[arg-type]
+
+
+def test_a_pettingzoo_policy_asked_for_a_uav_scenario_names_its_env() -> None:
+    spec = spread_spec()
+    with pytest.raises(ConfigError) as caught:
+        random_policy(spec).env_config  # noqa: B018 (the property raises)
+    message = str(caught.value)
+    assert "bound method" not in message and spec.ref.text() in message
