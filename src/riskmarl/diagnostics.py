@@ -50,6 +50,7 @@ import numpy as np
 import torch
 
 from riskmarl.errors import CheckpointError, ConfigError
+from riskmarl.io import strict_json_value
 
 if TYPE_CHECKING:
     from riskmarl.data.dataset import OfflineDataset
@@ -255,7 +256,7 @@ def risk_flags(dataset: OfflineDataset) -> np.ndarray | None:
 
 def diagnose(learner: OfflineLearner, dataset: OfflineDataset, gamma: float | None = None) -> dict[str, Any]:
     """Every check of the module docstring for ``learner`` on ``dataset``, as plain values (strict
-    JSON: NaN becomes None)."""
+    JSON: NaN becomes None, :func:`riskmarl.io.strict_json_value`)."""
     # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.learner import transitions_from
 
@@ -274,17 +275,8 @@ def diagnose(learner: OfflineLearner, dataset: OfflineDataset, gamma: float | No
     flags = risk_flags(dataset)
     if flags is not None and z.shape[1] > 1:
         out["tail"] = tail_check(z, _diagnostic_taus(learner).double().numpy(), dataset.rewards, flags).to_dict()
-    return _finite(out)
+    return strict_json_value(out)  # type: ignore[no-any-return]
 
-
-def _finite(value: Any) -> Any:
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value
 
 
 __all__ = [

@@ -66,6 +66,7 @@ from riskmarl.baselines import (
     counterfactual_values,
 )
 from riskmarl.envs.config import EnvConfig
+from riskmarl.envs.meta import env_meta
 from riskmarl.errors import CheckpointError, ConfigError, DatasetError
 from riskmarl.evaluate import METRIC_KEYS, TEST_SEED, GreedyActor, evaluate_policy, torch_threads
 from riskmarl.locks import exclusive
@@ -927,6 +928,9 @@ class RunState:
         summary = _summary(config, self.sha, self.history, self.best, self.folder.path)
         if self.spec is not None:  # returns in the env's own units; no AoI / power
             summary["env"] = self.spec.ref.text()
+
+        units = env_meta(self.env)  # the returns' unit: "/ 1000" for the UAV world, none for other envs
+        summary["return_unit"], summary["return_label"] = units.return_unit, units.return_label("return")
         summary["device"] = str(self.device)
         self.folder.write_summary(summary)
         return summary

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 from typing import Any
 
 from riskmarl.diagnostics import TAIL_FRACTIONS, diagnose, learner_from_run
+from riskmarl.io import json_text
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     learner, _ = learner_from_run(args.run, dataset)
     result = diagnose(learner, dataset, args.gamma)
     if args.json:
-        print(json.dumps(result, allow_nan=False))
+        print(json_text(result))
         return 0
     print(_text(result))
     return 0
