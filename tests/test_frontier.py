@@ -277,9 +277,8 @@ def _rows_without_violations() -> list[dict[str, object]]:
 
 
 def test_without_violations_the_figure_shows_the_returns_against_the_measure() -> None:
-    from riskmarl.experiments.frontier import frontier_json, has_violations
-
     from riskmarl.envs.meta import EnvMeta
+    from riskmarl.experiments.frontier import frontier_json, has_violations
 
     meta = EnvMeta(kind="pettingzoo", name="spread", agents=("agent_0", "agent_1"))
     summary = summarise(_rows_without_violations())

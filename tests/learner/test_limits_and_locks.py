@@ -148,3 +148,34 @@ def test_a_second_process_cannot_train_into_a_folder_being_written(tiny_dataset_
         proc.wait()
     time.sleep(0.1)
     assert main([*_train_flags(tiny_dataset_file, out), "--hidden", "[8]"]) == 0  # the holder died: free again
+
+
+def test_a_huge_seed_range_is_refused_at_once(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    start = time.perf_counter()
+    assert main(["sweep", "--algos", "ma-ccqr", "--seeds", "0-100000000", "--out", str(tmp_path / "s")]) == 2
+    assert "more than 10,000 seeds" in error_line(capsys)
+    assert time.perf_counter() - start < 30  # refused before the range is expanded, not after filling memory
+    assert not (tmp_path / "s").exists()
+
+
+def test_a_grid_of_too_many_cells_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    values = ",".join(str(v) for v in range(1, 400))
+    argv = ["sweep", "--algos", "ma-ccqr,ma-ccql", "--seeds", "0-199", "--set", f"power_weight={values}",
+            "--out", str(tmp_path / "s")]
+    assert main(argv) == 2
+    assert "cells; allowed: at most 100,000 cells" in error_line(capsys)
+
+
+def test_escape_codes_in_file_names_never_reach_the_terminal(
+    tiny_dataset_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    hostile = tmp_path / "x\x1b[31m\nFAKE.h5"
+    shutil.copy(tiny_dataset_file, hostile)
+    assert main([*_train_flags(hostile, tmp_path / "run"), "--hidden", "[8]"]) == 0
+    out = capsys.readouterr().out
+    assert "\x1b" not in out and "\\x1b[31m\\nFAKE.h5" in out
+    assert main(["evaluate", str(tmp_path / "p\x1b[31m.pt")]) == 2
+    line = error_line(capsys)
+    assert "\x1b" not in line and "\\x1b[31m" in line

@@ -21,6 +21,10 @@ from collections.abc import Sequence
 
 from riskmarl import __version__
 from riskmarl.errors import RiskmarlError
+from riskmarl.text import printable
+
+#: The longest error line printed (a message quoting a long value is cut, with a note).
+ERROR_LIMIT = 4000
 
 #: Sub-command modules, in the order ``--help`` lists them. Each defines ``register(subparsers)``.
 COMMAND_MODULES = (
@@ -85,7 +89,9 @@ def _run(argv: Sequence[str] | None) -> int:
     try:
         return int(args.func(args) or 0)
     except RiskmarlError as exc:
-        print(f"riskmarl: error: {exc}", file=sys.stderr)
+        # one line, safe for a terminal: escape codes and newlines from file names or file contents are
+        # shown escaped (riskmarl.text.printable), never sent to the terminal raw
+        print(f"riskmarl: error: {printable(str(exc), ERROR_LIMIT)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("riskmarl: interrupted", file=sys.stderr)

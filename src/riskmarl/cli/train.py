@@ -18,6 +18,7 @@ from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.io import json_text
 from riskmarl.learner import DivergenceWarning, TrainConfig, train
 from riskmarl.runfolder import CLI_OPTIONS, POLICY_FILE, refusals_name
+from riskmarl.text import printable
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -128,7 +129,7 @@ def summary_text(summary: dict[str, Any]) -> str:
     epochs = summary["epochs"]
     lines = [
         f"run: {summary['algo']} ({summary['paper_name']}), seed {summary['seed']}, {epochs} epochs on "
-        f"{summary['dataset']}"
+        f"{printable(summary['dataset'], 400)}"
     ]
     rows: list[tuple[str, dict[str, Any]]] = []
     if summary["final"]:
@@ -142,7 +143,7 @@ def summary_text(summary: dict[str, Any]) -> str:
         if key in RETURN_KEYS or any(_has_value(row.get(key)) for _, row in rows)
     ]
     if "env" in summary:
-        lines[0] += f" (env {summary['env']})"
+        lines[0] += f" (env {printable(summary['env'], 400)})"
     if rows:
         cells = [
             [fmt.format(row[key]) if _has_value(row.get(key)) else "n/a" for _, key, fmt in columns] for _, row in rows
@@ -154,9 +155,10 @@ def summary_text(summary: dict[str, Any]) -> str:
         for (label, _), values in zip(rows, cells, strict=True):
             lines.append(f"  {label:<{first}}  " + "  ".join(v.rjust(w) for v, w in zip(values, widths, strict=True)))
     lines += [
-        f"run folder: {folder} (config.json, metrics.csv, summary.json, checkpoints/last.pt and best.pt)",
-        f"policy:     {folder / POLICY_FILE} (the final epoch's greedy policy; "
-        f"`riskmarl evaluate {shlex.quote(str(folder))}` scores it)",
+        f"run folder: {printable(folder, 400)} "
+        "(config.json, metrics.csv, summary.json, checkpoints/last.pt and best.pt)",
+        f"policy:     {printable(folder / POLICY_FILE, 400)} (the final epoch's greedy policy; "
+        f"`riskmarl evaluate {printable(shlex.quote(str(folder)), 400)}` scores it)",
         f"time:       training {_seconds(summary['train_s_total'])}, evaluation {_seconds(summary['eval_s_total'])} "
         f"over {epochs} epochs",
     ]

@@ -31,6 +31,7 @@ import difflib
 import hashlib
 import itertools
 import json
+import math
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -51,6 +52,7 @@ from riskmarl.experiments.keys import (
     experience_params,
     probed_env,
 )
+from riskmarl.text import printable
 from riskmarl.validation import check_int, check_number, check_seed
 
 if TYPE_CHECKING:
@@ -342,19 +344,39 @@ def format_value(value: Any) -> str:
 
 # ------------------------------------------------------------------------- dataset cache key
 # ------------------------------------------------------------------ parsing of sweep flags
+#: The most training seeds one sweep takes, and the most cells one grid may have: checked before
+#: anything is built (a sweep of ``0-100000000`` is refused at once, not after filling memory).
+MAX_SEEDS = 10_000
+MAX_CELLS = 100_000
+
+
 def parse_seeds(text: str) -> list[int]:
-    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,2,5"``; ``"3"``; ``"0-2,7"``. Order kept, duplicates dropped."""
-    seeds: list[int] = []
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,2,5"``; ``"3"``; ``"0-2,7"``. Order kept, duplicates
+    dropped; at most :data:`MAX_SEEDS` seeds."""
+    seeds: dict[int, None] = {}
     for part in str(text).split(","):
         part = part.strip()
-        m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        m = re.fullmatch(r"(\d{1,19})(?:-(\d{1,19}))?", part)
         if not m:
-            raise ConfigError(f"--seeds: {text!r} is not a seed list; allowed: e.g. 0-4, 0,1,2 or 3 (integers >= 0)")
+            raise ConfigError(
+                f"--seeds: {printable(text, 80)!r} is not a seed list; allowed: e.g. 0-4, 0,1,2 or 3 (integers >= 0)"
+            )
         lo, hi = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
         if hi < lo:
             raise ConfigError(f"--seeds: range {part!r} is empty; allowed: LOW-HIGH with LOW <= HIGH")
-        seeds += [s for s in range(lo, hi + 1) if s not in seeds]
-    return seeds
+        if hi - lo + 1 > MAX_SEEDS:  # refused before the range is expanded
+            raise ConfigError(
+                f"--seeds: {printable(text, 80)!r} names more than {MAX_SEEDS:,} seeds; "
+                f"allowed: at most {MAX_SEEDS:,} seeds in one sweep"
+            )
+        for seed in range(lo, hi + 1):
+            seeds.setdefault(seed)
+        if len(seeds) > MAX_SEEDS:
+            raise ConfigError(
+                f"--seeds: {printable(text, 80)!r} names more than {MAX_SEEDS:,} seeds; "
+                f"allowed: at most {MAX_SEEDS:,} seeds in one sweep"
+            )
+    return list(seeds)
 
 
 def split_set(text: str) -> tuple[str, list[str]]:
@@ -479,6 +501,11 @@ def expand_grid(
         raise ConfigError(f"--set: {', '.join(sorted(dup))} given more than once; allowed: each key once")
     cells: list[CellSpec] = []
     value_lists = [list(values) for _, _, values in grid]
+    total = len(algos) * len(seeds) * math.prod(len(v) for v in value_lists)
+    if total > MAX_CELLS:
+        raise ConfigError(
+            f"--algos x --set x --seeds: {total:,} cells; allowed: at most {MAX_CELLS:,} cells in one sweep"
+        )
     for algo in algos:
         for combo in itertools.product(*value_lists):
             groups: dict[str, dict[str, Any]] = {
