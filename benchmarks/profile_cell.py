@@ -1,6 +1,6 @@
 """Where one cell's time goes: data, forward, backward, optimiser, evaluation, IO.
 
-One cell of a sweep is a :func:`riskmarl.learner.train` run: per epoch, a pass over the dataset in
+One cell of a sweep is a :func:`riskmarl.training.train` run: per epoch, a pass over the dataset in
 mini-batches of 128 (each one :meth:`OfflineLearner.update`), a greedy evaluation on 100 test
 episodes, and the epoch's files. This benchmark runs the same steps with a timer around each
 phase, using the learner's own methods (nothing re-implemented):

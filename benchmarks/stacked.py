@@ -2,7 +2,7 @@
 
 For each R in ``--runs`` (default 1 2 5 10), R seeds of one cell (default: Table III's, ``ma-ccqr``
 on paper-3uav, the 6 % slice of a random-behaviour dataset, 1,800 rows) are trained for
-``--epochs`` epochs twice: R calls of :func:`riskmarl.learner.train` (one run folder each), then one
+``--epochs`` epochs twice: R calls of :func:`riskmarl.training.train` (one run folder each), then one
 call of :func:`riskmarl.stacked.train_stacked` (the same R folders' worth, one batched model).
 Both write every file a sweep cell writes (checkpoints, ``metrics.csv``, ``policy.pt``), so the
 times are whole-epoch times: gradient steps, the 100-episode evaluation and the epoch's files.
@@ -30,8 +30,8 @@ import torch
 
 from riskmarl.data import collect_dataset, load_dataset
 from riskmarl.envs import get_preset
-from riskmarl.learner import resolve_device, train, train_config
 from riskmarl.stacked import train_stacked
+from riskmarl.training import resolve_device, train, train_config
 
 TIMINGS = ("train_s", "eval_s")
 

@@ -41,7 +41,8 @@ from riskmarl.algos import learner_config
 from riskmarl.data import collect_dataset, load_dataset
 from riskmarl.envs import get_preset
 from riskmarl.evaluate import GreedyActor, evaluate_policy
-from riskmarl.learner import OfflineLearner, train, train_config, transitions_from
+from riskmarl.learner import OfflineLearner, transitions_from
+from riskmarl.training import train, train_config
 
 
 def get_dataset(path: str | None, workdir: Path) -> Any:

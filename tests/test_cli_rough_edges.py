@@ -28,10 +28,10 @@ from riskmarl.errors import ConfigError
 from riskmarl.experiments.registry import FULL, QUICK, Profile, frontier_episodes
 from riskmarl.experiments.spec import CellSpec
 from riskmarl.experiments.summary import natural_key
-from riskmarl.learner import TrainConfig, train, train_config
 from riskmarl.nets import AgentMLP, NetSpec
 from riskmarl.policy import save_policy
 from riskmarl.runfolder import CLI_OPTIONS, RunFolder, refusals_name
+from riskmarl.training import TrainConfig, train, train_config
 
 ENV = get_preset("paper-2uav").replace(episode_length=10)
 

@@ -194,7 +194,7 @@ def test_missing_and_empty_runs_are_one_line_errors(tmp_path: Path, capsys: pyte
 def test_a_real_run_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from riskmarl.data import collect_dataset
     from riskmarl.envs import get_preset
-    from riskmarl.learner import train, train_config
+    from riskmarl.training import train, train_config
 
     env = get_preset("paper-2uav").replace(episode_length=20)
     data = collect_dataset(

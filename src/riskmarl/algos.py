@@ -112,7 +112,7 @@ class LearnerConfig:
     lr: float = 1e-4
     """Adam learning rate in (0, 1]. Adam moves every weight by about lr per step, so larger rates
     only diverge; a run whose loss exceeds 1000 times its initial loss warns
-    (:class:`riskmarl.learner.DivergenceWarning`)."""
+    (:class:`riskmarl.training.DivergenceWarning`)."""
 
     gamma: float = 0.99
     """Discount factor gamma in [0, 1)."""

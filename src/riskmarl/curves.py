@@ -1,6 +1,6 @@
 """Learning curves of run folders: a metric of ``metrics.csv`` per epoch, seeds grouped into one band.
 
-Every run folder of :func:`riskmarl.learner.train` holds ``metrics.csv``, one row per finished epoch
+Every run folder of :func:`riskmarl.training.train` holds ``metrics.csv``, one row per finished epoch
 (:data:`riskmarl.runfolder.METRICS_COLUMNS`: ``epoch``, the losses, the test metrics of the
 greedy evaluation after the epoch, the timings). :func:`plot_learning_curves` draws one panel per
 metric with one line per *group* of runs:

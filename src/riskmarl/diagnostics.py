@@ -54,7 +54,8 @@ from riskmarl.io import strict_json_value
 
 if TYPE_CHECKING:
     from riskmarl.data.dataset import OfflineDataset
-    from riskmarl.learner import OfflineLearner, TrainConfig, Transitions
+    from riskmarl.learner import OfflineLearner, Transitions
+    from riskmarl.training import TrainConfig
 
 #: The lower fractions at which :func:`tail_check` compares the learned and the data's spreads.
 TAIL_FRACTIONS = (0.05, 0.1, 0.25)
@@ -215,8 +216,9 @@ def learner_from_run(run_dir: str | os.PathLike[str], dataset: OfflineDataset) -
     """The learner of a run folder at its last checkpoint (``checkpoints/last.pt``), built for the
     env of ``dataset``, and the run's training config; a missing or foreign file is one line."""
     # lazy: import cost: torch and h5py only where this runs, not at start-up
-    from riskmarl.learner import OfflineLearner, TrainConfig
+    from riskmarl.learner import OfflineLearner
     from riskmarl.runfolder import CHECKPOINTS_DIR, CONFIG_FILE, LAST_FILE, RUN_FORMAT, load_checkpoint
+    from riskmarl.training import TrainConfig
 
     folder = Path(run_dir)
     try:

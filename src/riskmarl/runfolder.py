@@ -1,4 +1,4 @@
-"""The run folder of one training run: what :func:`riskmarl.learner.train` writes, reads and resumes.
+"""The run folder of one training run: what :func:`riskmarl.training.train` writes, reads and resumes.
 
 ::
 
@@ -30,7 +30,7 @@ the run's names (a foreign ``config.json``, a ``checkpoints/`` without a riskmar
 ``overwrite``; other files are never touched. Symbolic links are never followed for removal.
 
 **Advice in refusals.** A refusal names what would resolve it in the caller's own terms
-(:class:`RefusalOptions`): a Python caller of :func:`riskmarl.learner.train` reads ``resume=True``
+(:class:`RefusalOptions`): a Python caller of :func:`riskmarl.training.train` reads ``resume=True``
 / ``overwrite=True`` / ``another out_dir`` (:data:`PYTHON_OPTIONS`, the default), ``riskmarl
 train`` its flags ``--resume`` / ``--overwrite`` / ``another --out`` (:data:`CLI_OPTIONS`, passed
 with ``RunFolder(..., options=CLI_OPTIONS)`` or, around a call of ``train``, with
@@ -113,7 +113,7 @@ class RefusalOptions:
     """Use another folder."""
 
 
-#: The keywords of :func:`riskmarl.learner.train` (the default).
+#: The keywords of :func:`riskmarl.training.train` (the default).
 PYTHON_OPTIONS = RefusalOptions("resume=True", "overwrite=True", "another out_dir")
 #: The flags of ``riskmarl train``.
 CLI_OPTIONS = RefusalOptions("--resume", "--overwrite", "another --out")
@@ -124,7 +124,7 @@ _OPTIONS: ContextVar[RefusalOptions] = ContextVar("riskmarl_refusal_options", de
 @contextmanager
 def refusals_name(options: RefusalOptions) -> Iterator[None]:
     """Within: a :class:`RunFolder` made without ``options`` names these (e.g. ``riskmarl train``
-    wraps its call of :func:`riskmarl.learner.train` in ``refusals_name(CLI_OPTIONS)``)."""
+    wraps its call of :func:`riskmarl.training.train` in ``refusals_name(CLI_OPTIONS)``)."""
     token = _OPTIONS.set(options)
     try:
         yield
@@ -235,7 +235,7 @@ def check_checkpoint(blob: dict[str, Any], path: Any) -> None:
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Load and validate a checkpoint written by :func:`riskmarl.learner.train`.
+    """Load and validate a checkpoint written by :func:`riskmarl.training.train`.
 
     ``torch.load(weights_only=True)``, no fallback; a missing, truncated, foreign or inconsistent
     file (:func:`check_checkpoint`) raises :class:`CheckpointError`.

@@ -37,7 +37,7 @@ network with its own optimiser, ``cql_penalty="counterfactual"`` with a temperat
 stack; :func:`can_stack` says so.
 
 :func:`train_stacked` runs R run folders as one job: each folder is written exactly as
-:func:`riskmarl.learner.train` writes it (its own ``config.json``, ``metrics.csv``, checkpoints,
+:func:`riskmarl.training.train` writes it (its own ``config.json``, ``metrics.csv``, checkpoints,
 ``policy.pt`` and ``summary.json``), and each resumes from its own ``checkpoints/last.pt``. The
 per-epoch evaluation of the R policies runs their test episodes as one vector env batch of
 ``R x eval_episodes`` episodes (:func:`riskmarl.evaluate.rollout_many`, on any env).
@@ -58,17 +58,10 @@ from torch.func import functional_call, vmap
 
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import rollout_many, torch_threads
-from riskmarl.learner import (
-    OfflineLearner,
-    RunState,
-    TrainConfig,
-    Transitions,
-    _progress_bar,
-    metrics_row,
-    run_folder_lock,
-)
+from riskmarl.learner import OfflineLearner, Transitions
 from riskmarl.losses import LossTerms
 from riskmarl.risk import head_weights, parse_risk
+from riskmarl.training import RunState, TrainConfig, _progress_bar, metrics_row, run_folder_lock
 
 if TYPE_CHECKING:
     from riskmarl.data.dataset import OfflineDataset
@@ -282,7 +275,7 @@ def train_stacked(
 ) -> list[dict[str, Any]]:
     """Train R runs (``configs[r]`` into ``out_dirs[r]``) as one stacked model; their summaries.
 
-    Every run folder is checked, started, saved and resumed as :func:`riskmarl.learner.train`
+    Every run folder is checked, started, saved and resumed as :func:`riskmarl.training.train`
     does it (``resume`` / ``overwrite``: one flag for all runs, or one per run). The runs must
     share a dataset and a :func:`stack_key`; a ConfigError says which does not. A run already
     finished is only summarised; runs resumed at different epochs train together, each from its
@@ -373,7 +366,7 @@ class StackedRunsFailed(ConfigError):
 
 def _stacked_epoch(stacked: StackedLearner, runs: list[RunState], bar: Any) -> list[tuple[RunState, Exception]]:
     """One epoch of every active run: the stacked pass, the evaluation as one batch, the files.
-    A run whose epoch loss stops it (:meth:`~riskmarl.learner.RunState.check_loss`) is returned
+    A run whose epoch loss stops it (:meth:`~riskmarl.training.RunState.check_loss`) is returned
     with its error and records nothing; the others go on."""
     t0 = time.perf_counter()
     losses = stacked.train_epoch(runs[0].data, [run.shuffle for run in runs])

@@ -24,7 +24,7 @@ import pytest
 import torch
 
 import riskmarl.cli.evaluate as cli_evaluate
-import riskmarl.learner
+import riskmarl.training
 from riskmarl.cli import main
 from riskmarl.data import behaviour_policy_path, collect_dataset, load_dataset
 from riskmarl.data.dataset import INFO_ARRAYS, MAIN_ARRAYS
@@ -350,7 +350,7 @@ def test_evaluate_dispatches_on_the_format_tag(
         assert word in line, line
 
     checkpoint = tmp_path / "best.pt"
-    torch.save({"format": riskmarl.learner.CHECKPOINT_FORMAT, "version": 1}, checkpoint)
+    torch.save({"format": riskmarl.training.CHECKPOINT_FORMAT, "version": 1}, checkpoint)
     policy, _ = cli_evaluate.resolve_policy(policy_file)
     seen: list[Path] = []
 
@@ -358,6 +358,6 @@ def test_evaluate_dispatches_on_the_format_tag(
         seen.append(Path(path))
         return policy
 
-    monkeypatch.setattr(riskmarl.learner, "policy_from_checkpoint", from_checkpoint)
+    monkeypatch.setattr(riskmarl.training, "policy_from_checkpoint", from_checkpoint)
     assert cli_evaluate.resolve_policy(checkpoint) == (policy, checkpoint)
     assert seen == [checkpoint]

@@ -93,7 +93,7 @@ def test_a_killed_stacked_sweep_resumes_to_the_same_numbers(tmp_path: Path) -> N
 
 def test_a_stacked_task_fails_only_the_cell_that_stops(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from riskmarl.experiments.cell import cell_status, execute_group, run_dir_of
-    from riskmarl.learner import RunState
+    from riskmarl.training import RunState
 
     original = RunState.check_loss
 

@@ -11,7 +11,7 @@ import pytest
 from riskmarl.algos import ALGORITHMS
 from riskmarl.cli import main
 from riskmarl.io import read_metrics_csv
-from riskmarl.learner import train, train_config
+from riskmarl.training import train, train_config
 
 
 def test_algos_lists_all_ten_with_full_configs(capsys: pytest.CaptureFixture[str]) -> None:

@@ -14,8 +14,8 @@ import pytest
 from riskmarl.cli import main
 from riskmarl.data import dataset_card, load_dataset
 from riskmarl.evaluate import rollout
-from riskmarl.learner import train, train_config
 from riskmarl.policy import load_policy
+from riskmarl.training import train, train_config
 
 
 def test_worse_than_data_is_counted_against_the_run_dataset(

@@ -31,8 +31,8 @@ import pytest
 from riskmarl.data import OfflineDataset, collect_dataset, load_dataset
 from riskmarl.envs import EnvConfig
 from riskmarl.evaluate import rollout
-from riskmarl.learner import train, train_config
 from riskmarl.policy import QPolicy, load_policy
+from riskmarl.training import train, train_config
 
 BANDIT = EnvConfig(
     n_uavs=1,

@@ -12,8 +12,9 @@ from riskmarl.algos import ALGORITHMS, LearnerConfig, get_algorithm, learner_con
 from riskmarl.data import OfflineDataset
 from riskmarl.envs import EnvConfig
 from riskmarl.errors import ConfigError
-from riskmarl.learner import OfflineLearner, TrainConfig, Transitions, train_config, transitions_from
+from riskmarl.learner import OfflineLearner, Transitions, transitions_from
 from riskmarl.optim import clip_grad_norm_per_agent_
+from riskmarl.training import TrainConfig, train_config
 
 SMALL = (32, 32)
 

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from riskmarl.io import read_metrics_csv
-from riskmarl.learner import train, train_config
+from riskmarl.training import train, train_config
 
 pytestmark = pytest.mark.slow
 

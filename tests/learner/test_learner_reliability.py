@@ -18,7 +18,8 @@ import torch
 from riskmarl.cli import main
 from riskmarl.errors import ConfigError, StorageError
 from riskmarl.io import read_metrics_csv
-from riskmarl.learner import DivergenceWarning, OfflineLearner, load_checkpoint, train, train_config
+from riskmarl.learner import OfflineLearner
+from riskmarl.training import DivergenceWarning, load_checkpoint, train, train_config
 
 TIMINGS = ("train_s", "eval_s")
 

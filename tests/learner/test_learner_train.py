@@ -15,15 +15,8 @@ from riskmarl.data import OfflineDataset
 from riskmarl.errors import CheckpointError, ConfigError, DatasetError
 from riskmarl.evaluate import evaluate_policy
 from riskmarl.io import read_metrics_csv
-from riskmarl.learner import (
-    METRICS_COLUMNS,
-    TrainConfig,
-    load_checkpoint,
-    policy_from_checkpoint,
-    train,
-    train_config,
-)
 from riskmarl.policy import load_policy
+from riskmarl.training import METRICS_COLUMNS, TrainConfig, load_checkpoint, policy_from_checkpoint, train, train_config
 
 TIMINGS = ("train_s", "eval_s")
 

@@ -29,7 +29,8 @@ from riskmarl.data import OfflineDataset, collect_dataset, load_dataset
 from riskmarl.envs import EnvConfig
 from riskmarl.evaluate import evaluate_policy
 from riskmarl.io import read_metrics_csv
-from riskmarl.learner import OfflineLearner, train, train_config
+from riskmarl.learner import OfflineLearner
+from riskmarl.training import train, train_config
 
 TOY = EnvConfig(
     n_uavs=1,

@@ -15,8 +15,8 @@ from tests.cli_helpers import error_line
 
 from riskmarl.cli import main
 from riskmarl.errors import ConfigError
-from riskmarl.learner import run_folder_lock, train, train_config
 from riskmarl.nets import MAX_NET_PARAMETERS, NetSpec
+from riskmarl.training import run_folder_lock, train, train_config
 from riskmarl.validation import MAX_QUANTILES, MAX_WIDTH, check_hidden
 
 
@@ -129,7 +129,7 @@ def test_a_second_process_cannot_train_into_a_folder_being_written(tiny_dataset_
     holder = textwrap.dedent(
         f"""
         import sys, time
-        from riskmarl.learner import run_folder_lock
+        from riskmarl.training import run_folder_lock
         with run_folder_lock({str(out)!r}):
             print("held", flush=True)
             time.sleep(60)

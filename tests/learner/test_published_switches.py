@@ -22,19 +22,12 @@ from riskmarl.data import OfflineDataset
 from riskmarl.envs import EnvConfig
 from riskmarl.errors import ConfigError
 from riskmarl.io import read_metrics_csv
-from riskmarl.learner import (
-    OfflineLearner,
-    TrainConfig,
-    Transitions,
-    _normalised,
-    train,
-    train_config,
-    transitions_from,
-)
+from riskmarl.learner import OfflineLearner, Transitions, transitions_from
 from riskmarl.losses import conservative_penalty, offline_loss, quantile_huber_loss, td_target
 from riskmarl.optim import clip_grad_norm_per_agent_, make_adam
 from riskmarl.policy import load_policy
 from riskmarl.risk import quantile_midpoints
+from riskmarl.training import TrainConfig, _normalised, train, train_config
 
 T = torch.tensor
 SWITCHES = ("quantile_loss", "central_reward", "optimizer_reset_per_batch")

@@ -17,19 +17,12 @@ from riskmarl.cli import main
 from riskmarl.data import OfflineDataset
 from riskmarl.errors import ConfigError, DatasetError
 from riskmarl.io import read_metrics_csv
-from riskmarl.learner import (
-    OfflineLearner,
-    Transitions,
-    load_checkpoint,
-    policy_from_checkpoint,
-    train,
-    train_config,
-    transitions_from,
-)
+from riskmarl.learner import OfflineLearner, Transitions, transitions_from
 from riskmarl.losses import action_values, greedy_next_values, mix, offline_loss
 from riskmarl.mixers import QMixer
 from riskmarl.policy import load_policy
 from riskmarl.risk import quantile_midpoints
+from riskmarl.training import load_checkpoint, policy_from_checkpoint, train, train_config
 
 T = torch.tensor
 

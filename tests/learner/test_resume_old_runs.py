@@ -9,7 +9,7 @@ from typing import Any
 import torch
 
 from riskmarl.io import read_metrics_csv
-from riskmarl.learner import train, train_config
+from riskmarl.training import train, train_config
 
 NEW_LEARNER_FIELDS = (
     "risk", "quantile_head", "n_target_fractions", "n_acting_fractions", "embedding_dim", "fraction_sampling",

@@ -22,8 +22,10 @@ from riskmarl.envs import get_preset
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import rollout, rollout_many
 from riskmarl.io import read_metrics_csv
-from riskmarl.learner import (
-    OfflineLearner,
+from riskmarl.learner import OfflineLearner
+from riskmarl.policy import load_policy
+from riskmarl.stacked import StackedLearner, StackedRunsFailed, can_stack, stack_key, train_stacked
+from riskmarl.training import (
     RunState,
     TrainConfig,
     check_device_name,
@@ -32,8 +34,6 @@ from riskmarl.learner import (
     train,
     train_config,
 )
-from riskmarl.policy import load_policy
-from riskmarl.stacked import StackedLearner, StackedRunsFailed, can_stack, stack_key, train_stacked
 
 TIMINGS = ("train_s", "eval_s")
 #: QMIX's mixer is made of ``nn.Linear`` layers, which under ``vmap`` run as one batched matmul

@@ -15,9 +15,10 @@ from riskmarl.data import OfflineDataset
 from riskmarl.envs import EnvConfig, make
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import STUCK_KEY, evaluate_policy, rollout, stuck_episodes
-from riskmarl.learner import OfflineLearner, policy_from_checkpoint, train, train_config
+from riskmarl.learner import OfflineLearner
 from riskmarl.nets import AgentMLP, NetSpec
 from riskmarl.policy import GreedyActor, ParallelPolicy, QPolicy, load_policy, observation_box, save_policy
+from riskmarl.training import policy_from_checkpoint, train, train_config
 
 
 def _positions(tracks: list[list[list[tuple[int, int]]]]) -> np.ndarray:

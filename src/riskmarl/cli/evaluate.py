@@ -30,8 +30,8 @@ from riskmarl.text import memory_text, printable
 if TYPE_CHECKING:
     from riskmarl.envs.pz import PZEnvSpec
 
-#: The format tag of a training checkpoint (``riskmarl.learner.CHECKPOINT_FORMAT``, written here so
-#: that the learner is imported only for a checkpoint).
+#: The format tag of a training checkpoint (``riskmarl.training.CHECKPOINT_FORMAT``, written here so
+#: that the training module is imported only for a checkpoint).
 CHECKPOINT_TAG = "riskmarl-checkpoint"
 
 
@@ -141,7 +141,7 @@ def resolve_policy(path: str | Path) -> tuple[QPolicy, Path]:
         return load_policy(p), p
     if tag == CHECKPOINT_TAG:
         # lazy: import cost: torch only for this command, not for the parser
-        from riskmarl.learner import policy_from_checkpoint
+        from riskmarl.training import policy_from_checkpoint
 
         return policy_from_checkpoint(p), p
     raise CheckpointError(

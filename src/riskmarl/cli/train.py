@@ -16,8 +16,8 @@ from riskmarl.algos import ALGORITHMS, LearnerConfig, get_algorithm
 from riskmarl.cli.common import add_config_file
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.io import json_text
-from riskmarl.learner import DivergenceWarning, TrainConfig, train
 from riskmarl.runfolder import CLI_OPTIONS, POLICY_FILE, refusals_name
+from riskmarl.training import DivergenceWarning, TrainConfig, train
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -99,7 +99,7 @@ def learner_classes() -> tuple[type, ...]:
     """The config classes whose fields are a cell's learner keys: TrainConfig, then LearnerConfig."""
     # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
     from riskmarl.algos import LearnerConfig
-    from riskmarl.learner import TrainConfig
+    from riskmarl.training import TrainConfig
 
     return (TrainConfig, LearnerConfig)
 
@@ -114,10 +114,10 @@ def learner_field_names() -> list[str]:
 
 
 def build_train_config(cell: CellSpec, dataset: Path) -> Any:
-    """The cell's :class:`riskmarl.learner.TrainConfig`: its preset, the training seed, the
+    """The cell's :class:`riskmarl.training.TrainConfig`: its preset, the training seed, the
     dataset, and its learner overrides (TensorBoard off unless the cell turns it on)."""
     # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
-    from riskmarl.learner import TrainConfig, train_config
+    from riskmarl.training import TrainConfig, train_config
 
     train_names = {f.name for f in dataclasses.fields(TrainConfig)}
     overrides = dict(cell.learner)
@@ -166,11 +166,11 @@ def validate_for_collector(cells: Sequence[CellSpec]) -> None:
 
 
 class LearnerTrainer:
-    """riskmarl's learner (:func:`riskmarl.learner.train`) and evaluation (:mod:`riskmarl.evaluate`)."""
+    """riskmarl's learner (:func:`riskmarl.training.train`) and evaluation (:mod:`riskmarl.evaluate`)."""
 
     def train(self, cell: CellSpec, dataset: Path, run_dir: Path, resume: bool) -> None:
         # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
-        from riskmarl.learner import train
+        from riskmarl.training import train
 
         config = build_train_config(cell, dataset)
         # A folder with config.json holds a started run: resume it (from checkpoints/last.pt if one

@@ -142,7 +142,7 @@ def evaluation_settings(cell: CellSpec) -> tuple[int, int]:
     """(test episodes, seed of test episode 0) of an evaluation cell: its learner keys
     ``eval_episodes`` / ``eval_seed``, else the learner's defaults."""
     # lazy: import cost: torch and h5py only where this runs, not at start-up
-    from riskmarl.learner import TrainConfig
+    from riskmarl.training import TrainConfig
 
     defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
     episodes = int(cell.learner.get("eval_episodes", defaults["eval_episodes"]))

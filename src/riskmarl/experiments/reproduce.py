@@ -110,7 +110,7 @@ def reproduce(
     cells = experiment_cells(names, profile, n_seeds)
     if device is not None:
         # lazy: import cost: the learner (torch) only to check a --device
-        from riskmarl.learner import check_device_name
+        from riskmarl.training import check_device_name
 
         check_device_name(device)
         for cell in cells:

@@ -138,7 +138,7 @@ def run_sweep(
     ``"ray"`` (tasks on the Ray cluster at ``address``, default a local Ray of ``workers`` CPUs)
     or a :class:`~riskmarl.experiments.backends.Backend` instance. ``trainer`` and ``collect``
     replace the learner and the dataset collector (they must be picklable); by default they are
-    ``riskmarl.learner.train`` and ``riskmarl.data.collect_dataset``.
+    ``riskmarl.training.train`` and ``riskmarl.data.collect_dataset``.
 
     Cells with one folder name are run once, with the union of their extras. What can be refused
     (:class:`~riskmarl.errors.ConfigError`) is refused before ``out/sweep.json`` is written and
