@@ -19,7 +19,6 @@ from riskmarl.experiments.frontier import (
     FRONTIER_COLUMNS,
     FrontierRun,
     difference_of_means,
-    frontier_figure,
     paired_relative_change,
     plan,
     read_frontier_csv,
@@ -27,6 +26,7 @@ from riskmarl.experiments.frontier import (
     summarise,
     write_frontier_csv,
 )
+from riskmarl.experiments.frontier_figure import frontier_figure
 from riskmarl.io import file_sha256
 from riskmarl.nets import NetSpec, make_net
 from riskmarl.policy import load_policy, save_policy
@@ -277,9 +277,8 @@ def _rows_without_violations() -> list[dict[str, object]]:
 
 
 def test_without_violations_the_figure_shows_the_returns_against_the_measure() -> None:
-    from riskmarl.experiments.frontier import frontier_json, has_violations
-
     from riskmarl.envs.meta import EnvMeta
+    from riskmarl.experiments.frontier_figure import frontier_json, has_violations
 
     meta = EnvMeta(kind="pettingzoo", name="spread", agents=("agent_0", "agent_1"))
     summary = summarise(_rows_without_violations())

@@ -121,17 +121,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def run(args: argparse.Namespace) -> int:
     # lazy: import cost: torch only for this command, not for the parser
     from riskmarl.cli.evaluate import resolve_policy
-    from riskmarl.experiments.frontier import (
-        TABLE_COLUMNS,
-        FrontierRun,
-        Role,
-        frontier_json,
-        has_violations,
-        run_frontier,
-        summarise,
-        summary_table,
-        write_frontier,
-    )
+    from riskmarl.experiments.frontier import TABLE_COLUMNS, FrontierRun, Role, run_frontier, summarise, summary_table
+    from riskmarl.experiments.frontier_figure import frontier_json, has_violations, write_frontier
     from riskmarl.experiments.report import markdown_table
     from riskmarl.io import file_sha256
     from riskmarl.text import printable

@@ -34,16 +34,15 @@ from riskmarl.evaluate import TEST_SEED
 from riskmarl.experiments import report as rp
 from riskmarl.experiments.cell import FRONTIER_FILE, run_dir_of
 from riskmarl.experiments.frontier import (
-    CSV_FILE,
     TABLE_COLUMNS,
     difference_of_means,
-    frontier_figure,
     paired_relative_change,
     read_frontier_csv,
     summarise,
     summary_table,
     values,
 )
+from riskmarl.experiments.frontier_figure import CSV_FILE, frontier_figure
 from riskmarl.experiments.groups import paper_name
 from riskmarl.experiments.registry import FRONTIER_MEASURES as MEASURES
 from riskmarl.experiments.registry import frontier_episodes
