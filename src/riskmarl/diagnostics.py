@@ -103,7 +103,7 @@ def joint_values(learner: OfflineLearner, data: Transitions, actions: torch.Tens
     at the data's observations, per quantile (fixed head: its N quantiles at :attr:`learner.taus`;
     implicit head: :data:`IMPLICIT_FRACTIONS` midpoints), float64, sorted along N."""
     # lazy: import cost: torch and h5py only where this runs, not at start-up
-    from riskmarl.losses import action_values
+    from riskmarl.losses import action_values, mix
 
     acts = data.actions if actions is None else actions
     taus = _diagnostic_taus(learner).to(learner.device)
@@ -114,13 +114,12 @@ def joint_values(learner: OfflineLearner, data: Transitions, actions: torch.Tens
         values = learner.net(obs, taus.unsqueeze(0)) if learner.implicit else learner.net(obs)  # [B, I, A, N]
         per_agent = action_values(values, acts[start : start + CHUNK].to(learner.device))  # [B, I, N]
         mixing = learner.config.mixing
-        if mixing == "independent":
+        if mixing == "independent":  # each agent estimates the whole team return: their mean
             joint = per_agent.mean(dim=1)
-        elif mixing == "vdn":
-            joint = per_agent.sum(dim=1)
-        else:
-            assert learner.mixer is not None and states is not None
-            joint = learner.mixer(per_agent, states[start : start + CHUNK].to(learner.device)).squeeze(1)
+        else:  # the learner's own mixing (eqs. (20), (24); QMIX's mixer of the state)
+            online, chunk_states = learner.mixer, None if states is None else states[start : start + CHUNK]
+            bound = None if online is None else (lambda q, m=online, x=chunk_states: m(q, x.to(q.device)))
+            joint = mix(per_agent, mixing, bound).squeeze(1)
         out.append(joint.double().cpu().numpy())
     z = np.concatenate(out, axis=0) if out else np.zeros((0, int(taus.numel())))
     return np.sort(z, axis=1)
