@@ -90,8 +90,7 @@ def test_joint_value_follows_the_mixing(algo: str, tiny_dataset: Any) -> None:
 def test_diagnose_command(tiny_dataset_file: Any, tmp_path: Any, capsys: pytest.CaptureFixture[str]) -> None:
     import json
 
-    from tests.cli_helpers import error_line
-
+    from cli_helpers import error_line
     from riskmarl.cli import main
 
     out = tmp_path / "run"

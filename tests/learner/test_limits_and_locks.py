@@ -11,8 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
-from tests.cli_helpers import error_line
 
+from cli_helpers import error_line
 from riskmarl.cli import main
 from riskmarl.errors import ConfigError
 from riskmarl.nets import MAX_NET_PARAMETERS, NetSpec
