@@ -9,7 +9,15 @@ import numpy as np
 import pytest
 
 from riskmarl.envs import get_preset, make_vector
-from riskmarl.envs.batch import BatchEnv, PZBatchEnv, UAVBatchEnv, episode_size, make_batch_env
+from riskmarl.envs.batch import (
+    Batch,
+    BatchEnv,
+    PZBatchEnv,
+    UAVBatchEnv,
+    episode_size,
+    make_batch_env,
+    shared_view,
+)
 from riskmarl.envs.pz import spec_from_cli
 from riskmarl.errors import ConfigError
 
@@ -102,3 +110,15 @@ def test_pz_reset_takes_one_seed_per_copy() -> None:
 def test_episode_size_knows_the_uav_length_only() -> None:
     assert episode_size(get_preset("paper-2uav")).steps == 100
     assert episode_size(spec_from_cli("flag_env:FlagEnv")).steps is None
+
+
+def test_a_shared_batch_builds_its_observations_once_when_read() -> None:
+    state = np.arange(12, dtype=np.float32).reshape(3, 4)
+    batch = Batch(None, state, agents=2)
+    obs = batch.obs
+    assert obs is batch.obs and obs.shape == (3, 2, 4) and not obs.flags.writeable
+    np.testing.assert_array_equal(obs[:, 0], state)
+    np.testing.assert_array_equal(obs[:, 1], state)
+    strided = state[:, ::2]  # not contiguous: the broadcast view of numpy
+    np.testing.assert_array_equal(shared_view(strided, 3)[:, 2], strided)
+    assert Batch(obs, state).obs is obs  # given observations are kept as they are

@@ -10,6 +10,7 @@ import pytest
 
 from riskmarl.envs.batch import make_batch_env
 from riskmarl.envs.pz import spec_from_cli
+from riskmarl.envs.record import INITIAL_STEPS
 from riskmarl.evaluate import record_episodes, rollout, rollout_many
 
 
@@ -69,3 +70,17 @@ def test_the_recorder_runs_on_a_batch_env_given_directly() -> None:
     r = record_episodes(env, unsafe_at_step_one, np.array([2, 0]), seed=7)
     assert r.seed == 7 and r.lengths.tolist() == [3, 1] and r.episode_returns().tolist() == [-5.0, -2.0]
     assert r.actions.dtype == np.int64 and r.rewards.dtype == np.float64
+
+
+def test_episodes_longer_than_the_first_records_grow_and_keep_every_step() -> None:
+    # a PettingZoo env's episode length is not known in advance: the records start at INITIAL_STEPS
+    # rows and double; every step must survive the doubling (twice here)
+    steps = 2 * INITIAL_STEPS + 5
+    spec = spec_from_cli("flag_env:FlagEnv", f'{{"length": {steps}}}')
+    r = rollout(unsafe_at_step_one, spec, episodes=2, seed=0, violation_key="unsafe")
+    assert r.lengths.tolist() == [steps, steps] and r.rewards.shape == (steps, 2)
+    assert r.actions.shape == (steps, 2, 2) and r.violation is not None and r.violation.shape == (steps, 2, 2)
+    # p takes 2 at t = 1 (reward -2, a violation), else 1; q always 1: -(steps + 1) - steps per episode
+    assert r.episode_returns().tolist() == [-(2 * steps + 1.0)] * 2
+    assert r.violation[1, :, 0].all() and r.violation.sum() == 2
+    assert (r.actions[2:, :, 0] == 1).all() and (r.actions[1, :, 0] == 2).all()

@@ -13,7 +13,7 @@ entries, ``S`` state entries, ``A`` actions):
 - :class:`Batch`: ``obs [E, I, O]`` float32, ``state [E, S]`` float32, ``mask [E, I, A]`` bool
   (None: every action allowed) and ``active [E, I]`` bool (None: every agent acts). Where every
   agent observes the full state (:attr:`BatchEnv.shared_obs`, the UAV world), ``obs`` is the
-  state broadcast to each agent, a read-only ``np.broadcast_to`` view (no copy), and a policy
+  state broadcast to each agent, a read-only view (no copy, built only when read), and a policy
   acts on ``state``.
 - :class:`StepResult` of :meth:`BatchEnv.step`: the next ``batch``; ``rewards [E]``, the
   training reward (what datasets store); ``report_rewards [E]``, what reports sum into an
@@ -56,14 +56,34 @@ if TYPE_CHECKING:
 Seeds = int | np.ndarray | list[int]
 
 
-@dataclass(slots=True)
 class Batch:
-    """What the agents of E copies see (module docstring)."""
+    """What the agents of E copies see (module docstring). ``Batch(obs, state, mask, active)``;
+    where every agent observes the state, ``Batch(None, state, agents=I)``: ``obs`` is then the
+    state broadcast to the ``I`` agents, built on first use only (a policy of such an env acts on
+    ``state``, and a rollout never builds it)."""
 
-    obs: np.ndarray  # [E, I, O] float32 (a broadcast view of state where shared_obs)
-    state: np.ndarray  # [E, S] float32
-    mask: np.ndarray | None = None  # [E, I, A] bool; None: every action allowed
-    active: np.ndarray | None = None  # [E, I] bool; None: every agent acts
+    __slots__ = ("_agents", "_obs", "active", "mask", "state")
+
+    def __init__(
+        self,
+        obs: np.ndarray | None,
+        state: np.ndarray,
+        mask: np.ndarray | None = None,
+        active: np.ndarray | None = None,
+        agents: int = 0,
+    ) -> None:
+        self._obs = obs  # [E, I, O] float32; None: the state broadcast to ``agents`` agents
+        self.state = state  # [E, S] float32
+        self.mask = mask  # [E, I, A] bool; None: every action allowed
+        self.active = active  # [E, I] bool; None: every agent acts
+        self._agents = agents
+
+    @property
+    def obs(self) -> np.ndarray:
+        """``[E, I, O]`` float32 (a read-only broadcast view of ``state`` where it is shared)."""
+        if self._obs is None:
+            self._obs = shared_view(self.state, self._agents)
+        return self._obs
 
     def acting(self) -> Batch:
         """What the agents act on at the next step: agents that have left get zero observations
@@ -80,6 +100,17 @@ class Batch:
             mask[gone] = False
             mask[gone, 0] = True
         return Batch(obs, self.state, mask, self.active)
+
+
+def shared_view(state: np.ndarray, n_agents: int) -> np.ndarray:
+    """The state ``[E, S]`` broadcast to ``[E, I, S]``, read-only (stride 0 along the agents; built
+    directly where ``state`` is contiguous, a tenth of ``np.broadcast_to``'s cost)."""
+    shape = (state.shape[0], n_agents, state.shape[1])
+    if not state.flags.c_contiguous:
+        return np.broadcast_to(state[:, None, :], shape)
+    obs = np.ndarray(shape, state.dtype, buffer=state, strides=(state.strides[0], 0, state.strides[1]))
+    obs.flags.writeable = False
+    return obs
 
 
 @dataclass(slots=True)
@@ -165,20 +196,15 @@ class UAVBatchEnv:
             StepMetric("sum_power"),
         )
         self._done = np.ones(self.num_envs, dtype=bool)
-        self._shape = (self.num_envs, config.n_uavs, config.state_dim)
+        self._agents = config.n_uavs
 
     @property
     def done(self) -> np.ndarray:
         return self._done
 
     def _batch(self, state: np.ndarray) -> Batch:
-        """The state ``[E, S]`` and, as ``obs``, a read-only view of it broadcast to ``[E, I, S]``
-        (stride 0 along the agents; built directly, a tenth of ``np.broadcast_to``'s cost)."""
-        if not state.flags.c_contiguous:
-            return Batch(np.broadcast_to(state[:, None, :], self._shape), state)
-        obs = np.ndarray(self._shape, state.dtype, buffer=state, strides=(state.strides[0], 0, state.strides[1]))
-        obs.flags.writeable = False
-        return Batch(obs, state)
+        """The state ``[E, S]``; ``obs``, its view broadcast to ``[E, I, S]``, is built when read."""
+        return Batch(None, state, agents=self._agents)
 
     def reset(self, seed: Seeds, options: dict[str, Any] | None = None) -> Batch:
         """New episodes in every copy (:meth:`VectorUAVEnv.reset`; ``options`` as there)."""
@@ -327,4 +353,5 @@ __all__ = [
     "UAVBatchEnv",
     "episode_size",
     "make_batch_env",
+    "shared_view",
 ]

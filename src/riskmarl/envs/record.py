@@ -99,25 +99,36 @@ class Recording:
 
 
 class _Recorder:
-    """Growable per-step records ``[capacity, ...]``: allocated at the first value (float64 for
-    floating values, else the value's dtype), doubled when a step does not fit."""
+    """Per-step records ``[capacity, ...]``, one array per key: allocated at the first step from its
+    values (float64 for floating values, else the value's dtype, or the key's own ``dtype``), all
+    doubled when a step does not fit. The keys are fixed at the first step (a
+    :class:`~riskmarl.envs.batch.BatchEnv` returns the same step metrics at every step), so a step
+    is one assignment per key (:meth:`put`), no look-ups."""
 
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, dtypes: dict[str, Any] | None = None) -> None:
         self.capacity = max(1, int(capacity))
-        self.arrays: dict[str, np.ndarray] = {}
+        self.dtypes = dtypes or {}
+        self.keys: tuple[str, ...] = ()
+        self.arrays: list[np.ndarray] = []
 
-    def put(self, key: str, t: int, value: np.ndarray, dtype: Any = None) -> None:
-        arr = self.arrays.get(key)
-        if arr is None:
+    def start(self, row: dict[str, Any]) -> None:
+        """Allocate one array per key of ``row`` (the first step's values)."""
+        self.keys = tuple(row)
+        for key, value in row.items():
             value = np.asarray(value)
-            kind = dtype or (np.float64 if np.issubdtype(value.dtype, np.floating) else value.dtype)
-            arr = self.arrays[key] = np.zeros((self.capacity, *value.shape), dtype=kind)
-        elif t >= arr.shape[0]:
-            arr = self.arrays[key] = np.concatenate([arr, np.zeros_like(arr)])
-        arr[t] = value
+            kind = self.dtypes.get(key) or (np.float64 if np.issubdtype(value.dtype, np.floating) else value.dtype)
+            self.arrays.append(np.zeros((self.capacity, *value.shape), dtype=kind))
 
-    def take(self, key: str, steps: int) -> np.ndarray:
-        return self.arrays[key][:steps]
+    def put(self, t: int, values: Any) -> None:
+        """Step ``t``'s ``values``, in the order of :attr:`keys`."""
+        if t >= self.capacity:
+            self.capacity *= 2
+            self.arrays = [np.concatenate([arr, np.zeros_like(arr)]) for arr in self.arrays]
+        for arr, value in zip(self.arrays, values, strict=True):
+            arr[t] = value
+
+    def take(self, steps: int) -> dict[str, np.ndarray]:
+        return {key: arr[:steps] for key, arr in zip(self.keys, self.arrays, strict=True)}
 
 
 def record_episodes(
@@ -134,45 +145,58 @@ def record_episodes(
     ``obs``, and the mask where the env gives one (:data:`ActFn`); agents that have left act on
     zeros (:meth:`~riskmarl.envs.batch.Batch.acting`). ``seed`` is what the rollout reports as its
     seed. ``record_positions``: also the agents' cells, where the env has them; ``record_states``:
-    also the global states (float32, the start first)."""
+    also the global states (float32, the start first).
+
+    Episode ``e``'s length is the step after which :attr:`BatchEnv.done` first holds for it (read
+    once per step, as the loop's end test)."""
     e = env.num_envs
     batch = env.reset(seeds)
-    rec = _Recorder(env.max_steps or INITIAL_STEPS)
-    cells = _Recorder(rec.capacity + 1)
+    rec = _Recorder(env.max_steps or INITIAL_STEPS, {"actions": np.int64})
     start = env.positions() if record_positions else None
+    extra: dict[str, Any] = {}  # the cells and states: one more row than the steps (the start first)
     if start is not None:
-        cells.put("positions", 0, start)
+        extra["positions"] = start
     if record_states:
-        cells.put("states", 0, batch.state, np.float32)
+        extra["states"] = batch.state
+    cells = _Recorder(rec.capacity + 1, {"states": np.float32})
+    if extra:
+        cells.start(extra)
+        cells.put(0, extra.values())
+    shared = env.shared_obs
     lengths = np.zeros(e, dtype=np.int64)
+    running = not env.done.all()
     t = 0
-    while not env.done.all():
+    while running:
         if t >= MAX_EPISODE_STEPS:
             raise ConfigError(
                 f"env: an episode ran {MAX_EPISODE_STEPS} steps without ending; allowed: episodes that end"
             )
         now = batch.acting()
-        seen = now.state if env.shared_obs else now.obs
         mask = now.mask
+        seen = now.state if shared else now.obs
         actions = act(seen) if mask is None else act(seen, mask)  # [E, I]
-        running = ~env.done
         res = env.step(actions)
-        rec.put("actions", t, actions, np.int64)
-        rec.put("rewards", t, res.rewards)
-        rec.put("report_rewards", t, res.report_rewards)
-        for key, value in res.metrics.items():
-            rec.put(key, t, value)
+        values = [actions, res.rewards, res.report_rewards, *res.metrics.values()]
         if res.violation is not None:
-            rec.put("violation", t, res.violation)
-        cells_now = env.positions() if start is not None else None
-        if cells_now is not None:
-            cells.put("positions", t + 1, cells_now)
-        if record_states:
-            cells.put("states", t + 1, res.batch.state, np.float32)
-        lengths += running
+            values.append(res.violation)
+        if t == 0:
+            keys = ["actions", "rewards", "report_rewards", *res.metrics]
+            rec.start(dict(zip([*keys, "violation"], values, strict=False)))
+        rec.put(t, values)
         batch = res.batch
+        if extra:
+            if start is not None:
+                extra["positions"] = env.positions()
+            if record_states:
+                extra["states"] = batch.state
+            cells.put(t + 1, extra.values())
         t += 1
-    taken = {key: rec.take(key, t) for key in rec.arrays}
+        done = env.done
+        if done.any():  # the copies that ended at this step: their length is t
+            lengths[done & (lengths == 0)] = t
+            running = not done.all()
+    taken = rec.take(t)
+    rows = cells.take(t + 1) if extra else {}
     return Recording(
         meta=env.meta,
         seed=int(seed),
@@ -183,8 +207,8 @@ def record_episodes(
         violation=taken.pop("violation", None),
         records=taken,
         step_metrics=env.step_metrics,
-        positions=None if start is None else cells.take("positions", t + 1),
-        states=cells.take("states", t + 1) if record_states else None,
+        positions=rows.get("positions"),
+        states=rows.get("states"),
     )
 
 
