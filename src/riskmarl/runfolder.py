@@ -4,7 +4,7 @@
 
     RUN_DIR/
       config.json            {"format": "riskmarl-run", "train": TrainConfig, the dataset's checksum, ...}
-      metrics.csv            one row per epoch (METRICS_COLUMNS), rewritten from the history every epoch
+      metrics.csv            one row per epoch (metrics_columns: those the env reports), rewritten every epoch
       checkpoints/last.pt    the state after the last finished epoch (the resume point)
       checkpoints/best.pt    the state after the best epoch
       policy.pt              the last epoch's greedy policy (riskmarl.policy)
@@ -79,6 +79,14 @@ RUN_VERSION = 1
 LOSS_KEYS = ("loss", "td_loss", "cql_loss")
 TIMING_KEYS = ("train_s", "eval_s")
 METRICS_COLUMNS = ("epoch", *LOSS_KEYS, *METRIC_KEYS, *TIMING_KEYS)
+#: The columns every row has; the other test metrics are the env's (violations only where it has a key).
+REQUIRED_COLUMNS = ("epoch", *LOSS_KEYS, "return_avg", "return_cvar", *TIMING_KEYS)
+
+
+def metrics_columns(history: Sequence[dict[str, Any]]) -> tuple[str, ...]:
+    """The ``metrics.csv`` columns of ``history``: :data:`METRICS_COLUMNS` that its first row has
+    (all of them before the first epoch)."""
+    return tuple(c for c in METRICS_COLUMNS if c in history[0]) if history else METRICS_COLUMNS
 
 #: The names of a run folder.
 CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_FILE = "config.json", "metrics.csv", "summary.json", "policy.pt"
@@ -178,10 +186,10 @@ def _is_number(value: Any) -> bool:
 def _check_row(path: Any, name: str, row: Any, epoch: int | None, last: int) -> None:
     if not isinstance(row, dict):
         raise CheckpointError(f"{path}: {name}: expected a metrics row, found {_short(row)}")
-    missing = [k for k in METRICS_COLUMNS if k not in row]
+    missing = [k for k in REQUIRED_COLUMNS if k not in row]
     if missing:
         raise CheckpointError(f"{path}: {name}: expected a metrics row, found one without {', '.join(missing)}")
-    bad = next((k for k in METRICS_COLUMNS if not _is_number(row[k])), None)
+    bad = next((k for k in METRICS_COLUMNS if k in row and not _is_number(row[k])), None)
     if bad is not None:
         raise CheckpointError(f"{path}: {name}.{bad}: expected a number, found {_short(row[bad])}")
     found = row["epoch"]
@@ -276,7 +284,7 @@ class CsvLogger:
         self.path = path
 
     def write(self, history: Sequence[dict[str, Any]]) -> None:
-        write_metrics_csv(self.path, METRICS_COLUMNS, history)
+        write_metrics_csv(self.path, metrics_columns(history), history)
 
 
 class TensorBoardLogger:
@@ -294,7 +302,7 @@ class TensorBoardLogger:
     def log(self, row: dict[str, Any]) -> None:
         if self.writer is None:
             return
-        for key in (*LOSS_KEYS, *METRIC_KEYS, *TIMING_KEYS):
+        for key in (k for k in (*LOSS_KEYS, *METRIC_KEYS, *TIMING_KEYS) if k in row):
             group = "loss" if key in LOSS_KEYS else "time" if key in TIMING_KEYS else "test"
             self.writer.add_scalar(f"{group}/{key}", row[key], row["epoch"])
 
@@ -569,6 +577,7 @@ __all__ = [
     "CLI_OPTIONS",
     "METRICS_COLUMNS",
     "PYTHON_OPTIONS",
+    "REQUIRED_COLUMNS",
     "RESUMABLE_CHANGES",
     "RUN_FORMAT",
     "CsvLogger",
@@ -577,6 +586,7 @@ __all__ = [
     "TensorBoardLogger",
     "check_checkpoint",
     "load_checkpoint",
+    "metrics_columns",
     "refusals_name",
     "restore_rng_states",
     "rng_states",

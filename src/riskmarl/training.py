@@ -120,8 +120,8 @@ class TrainConfig:
 
     violation_info: str | None = None
     """PettingZoo datasets: the info key whose truth for any agent counts a step as a violation
-    (``violations_pct``, :mod:`riskmarl.evaluate`); None: no violation rate (NaN in metrics.csv). Refused on
-    UAV datasets, whose violations are the risk region's."""
+    (``violations_pct``, :mod:`riskmarl.evaluate`); None: no violation rate (no such column in
+    metrics.csv). Refused on UAV datasets, whose violations are the risk region's."""
 
     def __post_init__(self) -> None:
         if isinstance(self.learner, dict):
@@ -287,9 +287,8 @@ def train(
                     metrics = run.evaluate(run.learner.actor())
                     row = run.record(losses, metrics, t1 - t0, time.perf_counter() - t1)
                     bar.update(1)
-                    bar.set_postfix(
-                        loss=f"{row['loss']:.4g}", ret=f"{row['return_avg']:.4f}", viol=f"{row['violations_pct']:.1f}%"
-                    )
+                    viol = {"viol": f"{row['violations_pct']:.1f}%"} if "violations_pct" in row else {}
+                    bar.set_postfix(loss=f"{row['loss']:.4g}", ret=f"{row['return_avg']:.4f}", **viol)
             return run.finish()
 
 
@@ -300,11 +299,10 @@ def run_folder_lock(out_dir: str | os.PathLike[str]) -> Any:
 
 
 def metrics_row(metrics: dict[str, float]) -> dict[str, float]:
-    """The test metrics of one epoch as ``metrics.csv`` columns: every key of :data:`METRIC_KEYS`,
-    NaN where the env does not report it (a PettingZoo env: no AoI or power, violations only
-    with a violation key)."""
-    nan = float("nan")
-    return {key: metrics.get(key, nan) for key in METRIC_KEYS} | metrics
+    """The test metrics of one epoch as ``metrics.csv`` columns: the keys of :data:`METRIC_KEYS` the
+    env reports, in that order, then any others. What the env does not define is left out, not
+    NaN: violations without a violation key, the UAV world's AoI and power off the UAV world."""
+    return {key: metrics[key] for key in METRIC_KEYS if key in metrics} | metrics
 
 
 class RunState:

@@ -32,7 +32,7 @@ def test_train_on_mpe2_labels_returns_in_the_envs_units(tmp_path: Path, capsys: 
     assert f"{summary['final']['return_avg']:.4f}" in text
     assert main([*train, "--resume", "--json"]) == 0
     printed = json.loads(capsys.readouterr().out, parse_constant=lambda name: pytest.fail(f"{name} in --json"))
-    assert printed["final"]["violations_pct"] is None and printed["return_label"] == "return"
+    assert printed["final"].get("violations_pct") is None and printed["return_label"] == "return"
 
 
 def test_the_summary_text_follows_the_units_of_the_summary() -> None:

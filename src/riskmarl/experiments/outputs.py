@@ -154,14 +154,13 @@ def write_evaluation(cell: CellSpec, run_dir: Path, kind: str, act: Any, record:
     """Evaluate ``act`` (a policy or an action function) on the cell's test episodes and write
     ``config.json``, a one-row ``metrics.csv`` (epoch 0) and ``summary.json``."""
     # lazy: import cost: torch and h5py only where this runs, not at start-up
-    from riskmarl.evaluate import METRIC_KEYS
+    from riskmarl.training import metrics_row
 
     episodes, eval_seed = evaluation_settings(cell)
     env = cell.env_spec()
     t0 = time.perf_counter()
     metrics = evaluate_env(act, env, episodes, eval_seed)
-    nan = float("nan")  # the metrics.csv columns of a run: NaN where the env reports nothing (as the learner's)
-    values = {k: metrics.get(k, nan) for k in METRIC_KEYS}
+    values = metrics_row(metrics)  # the metrics.csv columns of a run: those the env reports (as the learner's)
     row = {"epoch": 0, **values, "train_s": 0.0, "eval_s": time.perf_counter() - t0}
     atomic_write_json(
         run_dir / "config.json",
