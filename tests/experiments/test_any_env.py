@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from riskmarl.cli import main
@@ -151,6 +152,31 @@ def test_sweep_on_a_pettingzoo_env_collects_trains_summarizes_and_plots_in_its_u
     capsys.readouterr()
     assert main([*args, *TINY_LEARNER, "--out", str(out)]) == 0
     assert f"{n} of {n} cells done, 0 failed" in capsys.readouterr().out
+
+
+def test_a_pettingzoo_sweep_cell_has_its_tail_evaluation_and_only_the_envs_metrics(
+    tmp_path: Path, inline: None
+) -> None:
+    from riskmarl.experiments.tails import TailGroup, read_tail
+
+    out = tmp_path / "sweep"
+    args = ["sweep", "--env", MPE, "--env-kwargs", MPE_KWARGS, "--algos", "ma-bc", "--seeds", "0"]
+    args += ["--set", "behaviour=random", "--set", "episodes=6", "--set", "fraction=1", "--set", "start=0"]
+    assert main([*args, *TINY_LEARNER, "--out", str(out), "--summary"]) == 0
+    (run,) = (out / "runs").iterdir()
+    record = read_tail(run)  # the tail evaluation, through the recorder, in the env's units
+    assert record is not None and record.episodes == 2 and record.return_scale == 1.0
+    assert record.visit_counts.shape == (0, 0)  # the env has no grid cells
+    tail = json.loads((run / "tail.json").read_text())
+    assert tail["return_cvar_05"] == float(record.episode_returns.min())  # the worst of 2 episodes
+    np.testing.assert_array_equal(TailGroup("ma-bc", [record]).pooled_returns(), record.episode_returns)
+    # metrics from the env: no violation key, no AoI or power, in any of the sweep's tables
+    for table in (run / "metrics.csv", out / "cells.csv", out / "summary.csv"):
+        columns = list(read_rows(table)[0])
+        assert "return_avg" in columns or "return_avg_mean" in columns
+        assert not [c for c in columns if c.startswith(("violations_pct", "mean_aoi", "sum_aoi", "sum_power"))]
+    final = json.loads((run / "summary.json").read_text())["final"]
+    assert "violations_pct" not in final and "mean_aoi" not in final
 
 
 @pytest.mark.slow

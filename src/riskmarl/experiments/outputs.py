@@ -14,17 +14,19 @@ The files a cell writes into its run folder ``DIR/runs/<cell name>/`` beside the
   ``in_risk_region [T, I]`` and ``actions [T, I]`` (what Fig. 6 and its filmstrips draw);
 - ``frontier.csv``: for a cell with the extra ``frontier``, its final policy acting on each risk
   measure of the frontier experiment (:func:`record_frontier`), one row per measure;
-- ``tail.npz`` / ``tail.json``: for a train or behaviour cell in the UAV world, the *tail
+- ``tail.npz`` / ``tail.json``: for a train or behaviour cell on any env, the *tail
   evaluation* of its final policy (a train cell's ``policy.pt``, a behaviour cell's behaviour
   policy beside its dataset) on the cell's test episodes (:func:`evaluation_settings`: the
-  episodes and seed of the per-epoch evaluation), one rollout with the UAVs' cells recorded.
+  episodes and seed of the per-epoch evaluation), one rollout with the agents' cells recorded
+  where the env has them (the UAV world).
   ``tail.npz``: ``episode_returns [E]`` (raw units, not divided by 1000), ``visit_counts [grid,
-  grid]`` (indexed ``[x, y]``, :func:`riskmarl.evaluate.visit_counts`), the tail metrics as
-  scalars and ``dataset_worst``; ``tail.json``: the tail metrics
-  (:func:`riskmarl.evaluate.tail_metrics`: CVaR at 5, 15 and 25 % divided by 1000, and
+  grid]`` (indexed ``[x, y]``, :func:`riskmarl.evaluate.visit_counts`; ``[0, 0]`` without cells),
+  the tail metrics as scalars and ``dataset_worst``; ``tail.json``: the tail metrics
+  (:func:`riskmarl.evaluate.tail_metrics`: CVaR at 5, 15 and 25 % in the env's report units, the
+  UAV world's divided by 1000, and
   ``worse_than_data``, the test episodes that returned less than the worst complete episode of
   the cell's dataset), ``dataset_worst`` (that episode's return / 1000, null for a dataset without
-  a complete episode), ``episodes``, ``eval_seed``. ``tail.json`` is written last: it marks the
+  a complete episode), ``episodes``, ``eval_seed``, ``return_scale``. ``tail.json`` is written last: it marks the
   evaluation as complete. A cell whose trainer saved no policy has none;
 - ``test.json``: for a train cell with :attr:`~riskmarl.experiments.spec.CellSpec.test_episodes`,
   its final policy on that many test episodes from :data:`riskmarl.evaluate.TEST_SEED`
@@ -253,10 +255,13 @@ def dataset_worst_return(dataset: Path) -> float | None:
 
 
 def record_tail(cell: CellSpec, run_dir: Path) -> None:
-    """The tail evaluation: one rollout of the cell's final policy (:func:`tail_policy_path`) on
-    its test episodes with the UAVs' cells recorded, written as ``tail.npz`` and then
-    ``tail.json`` (see the module docstring). The dataset must be in the sweep's cache."""
+    """The tail evaluation: one rollout of the cell's final policy (:func:`tail_policy_path`; a
+    behaviour cell's behaviour as :func:`behaviour_actor` gives it) on its test episodes, on any env
+    (the rollout recorder), with the agents' cells recorded where the env has them, written as
+    ``tail.npz`` and then ``tail.json`` (see the module docstring). The dataset must be in the
+    sweep's cache."""
     # lazy: import cost: torch and h5py only where this runs, not at start-up
+    from riskmarl.envs.batch import episode_size
     from riskmarl.evaluate import rollout, visit_counts
     from riskmarl.policy import load_policy
 
@@ -268,17 +273,21 @@ def record_tail(cell: CellSpec, run_dir: Path) -> None:
         raise CheckpointError(f"{run_dir}: tail evaluation: expected the cell's dataset in the cache, found none")
     worst = dataset_worst_return(dataset)
     episodes, eval_seed = evaluation_settings(cell)
-    env = cell.env_config()
-    result = rollout(load_policy(policy_path), env, episodes=episodes, seed=eval_seed, record_positions=True)
-    assert result.positions is not None
+    env = cell.env_spec()
+    act = behaviour_actor(cell, dataset)[0] if cell.kind == "behaviour" else policy_actor(load_policy(policy_path))
+    cells = episode_size(env).positions
+    result = rollout(act, env, episodes=episodes, seed=eval_seed, record_positions=cells)
+    grid = getattr(env, "grid_size", 0)
+    counts = visit_counts(result.positions, grid) if result.positions is not None else np.zeros((0, 0), np.int64)
     write_tail(
         run_dir,
         result.episode_returns(),
-        visit_counts(result.positions, env.grid_size),
+        counts,
         result.tail_metrics(dataset_worst=worst),
         worst,
         eval_seed,
         policy_path.name,
+        result.meta.return_scale,
     )
 
 
@@ -290,11 +299,14 @@ def write_tail(
     dataset_worst: float | None,
     eval_seed: int,
     policy: str = POLICY_FILE,
+    return_scale: float = 1000.0,
 ) -> None:
     """Write a tail evaluation into ``run_dir``: ``tail.npz`` (``episode_returns [E]`` raw,
-    ``visit_counts [grid, grid]``, the ``metrics`` and ``dataset_worst`` as scalars, NaN for
-    none), then ``tail.json`` (the ``metrics``, ``dataset_worst``, ``episodes``, ``eval_seed``,
-    ``policy``: the evaluated file's name), each atomically."""
+    ``visit_counts [grid, grid]`` (``[0, 0]`` for an env without cells), the ``metrics`` and
+    ``dataset_worst`` as scalars, NaN for none), then ``tail.json`` (the ``metrics``,
+    ``dataset_worst``, ``episodes``, ``eval_seed``, ``policy``: the evaluated file's name,
+    ``return_scale``: what the env's returns are divided by in the metrics, 1000 in the UAV
+    world), each atomically."""
     # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.evaluate import TAIL_LEVELS
 
@@ -311,7 +323,7 @@ def write_tail(
         np.savez(handle, **arrays)
     record = {k: float(v) for k, v in metrics.items()}
     info = {**record, "dataset_worst": dataset_worst, "episodes": int(returns.size), "eval_seed": int(eval_seed)}
-    atomic_write_json(run_dir / TAIL_FILE, {**info, "policy": policy})
+    atomic_write_json(run_dir / TAIL_FILE, {**info, "policy": policy, "return_scale": float(return_scale)})
 
 
 def record_frontier(cell: CellSpec, run_dir: Path) -> None:
@@ -375,10 +387,9 @@ EXTRA_FUNCTIONS: dict[str, Callable[[CellSpec, Path], None]] = {
 
 def cell_outputs(cell: CellSpec, run_dir: Path) -> tuple[str, ...]:
     """What ``cell`` computes from its finished run besides its metrics: its extras, then the tail
-    evaluation (:data:`TAIL`) if it is in the UAV world and has a policy to evaluate
-    (:func:`tail_policy_path`; the tail's visit counts are cells of the grid), then the final test
-    (:data:`TEST`) of a train cell with :attr:`CellSpec.test_episodes`."""
-    tail = (TAIL,) if isinstance(cell.env_spec(), EnvConfig) and tail_policy_path(cell, run_dir) is not None else ()
+    evaluation (:data:`TAIL`, on any env) if it has a policy to evaluate (:func:`tail_policy_path`),
+    then the final test (:data:`TEST`) of a train cell with :attr:`CellSpec.test_episodes`."""
+    tail = (TAIL,) if tail_policy_path(cell, run_dir) is not None else ()
     test = (TEST,) if cell.kind == "train" and cell.test_episodes is not None else ()
     return (*cell.extras, *tail, *test)
 

@@ -54,7 +54,11 @@ class TailRecord:
     episode_returns: np.ndarray
     """``[E]`` episode returns, raw units (not divided by 1000)."""
     visit_counts: np.ndarray
-    """``[grid, grid]`` int64: UAV-steps in cell ``(x, y)``, indexed ``[x, y]``."""
+    """``[grid, grid]`` int64: UAV-steps in cell ``(x, y)``, indexed ``[x, y]`` (``[0, 0]``: an env
+    without cells)."""
+    return_scale: float = RETURN_SCALE
+    """What the returns are divided by in the metrics (``tail.json``'s ``return_scale``: the env's
+    :attr:`~riskmarl.envs.meta.EnvMeta.return_scale`; 1000, the UAV world's, in older files)."""
 
     @property
     def episodes(self) -> int:
@@ -76,11 +80,14 @@ def read_tail(run_dir: Path, name: str = "") -> TailRecord | None:
         for key in (WORSE_KEY, STUCK_KEY):
             metrics[key] = float(info[key]) if info.get(key) is not None else math.nan
         worst = None if info.get("dataset_worst") is None else float(info["dataset_worst"])
+        scale = float(info.get("return_scale", RETURN_SCALE))
     except (OSError, ValueError, KeyError, TypeError):
         return None
     if returns.ndim != 1 or visits.ndim != 2 or visits.shape[0] != visits.shape[1]:
         return None
-    return TailRecord(name or run_dir.name, metrics, worst, returns, visits)
+    if not (math.isfinite(scale) and scale > 0):
+        return None
+    return TailRecord(name or run_dir.name, metrics, worst, returns, visits, scale)
 
 
 @dataclass(frozen=True)
@@ -107,10 +114,11 @@ class TailGroup:
         return sorted({r.episodes for r in self.records})
 
     def pooled_returns(self) -> np.ndarray:
-        """``[sum of E]``: every seed's test-episode returns, divided by 1000, in seed order."""
+        """``[sum of E]``: every seed's test-episode returns in report units (divided by each
+        record's :attr:`TailRecord.return_scale`: 1000 in the UAV world), in seed order."""
         if not self.records:
             return np.zeros(0)
-        return np.concatenate([r.episode_returns for r in self.records]) / RETURN_SCALE
+        return np.concatenate([r.episode_returns / r.return_scale for r in self.records])
 
     def visits(self) -> np.ndarray | None:
         """``[grid, grid]``: the visit counts summed over seeds (None without a record)."""
