@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -34,4 +36,27 @@ def test_reproduce_mpe_writes_every_row_and_resumes(
     stamp = {p: p.stat().st_mtime_ns for p in root.glob("runs/*/test.json")}
     assert main(args) == 0
     assert {p: p.stat().st_mtime_ns for p in root.glob("runs/*/test.json")} == stamp
-    assert main([*args[:-1], "--backend", "ray"]) == 2
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed (pip install riskmarl[ray])")
+def test_reproduce_mpe_runs_on_the_ray_backend(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # the same backends as every other registry entry: the cells as one sweep on Ray
+    from riskmarl.experiments import sweep
+
+    monkeypatch.setattr(mpe, "QUICK_MPE", TINY)
+    made: list[str] = []
+
+    def spy(name: str, *rest: Any) -> Any:
+        made.append(name)
+        return make_backend(name, *rest)
+
+    make_backend = sweep.make_backend
+    monkeypatch.setattr(sweep, "make_backend", spy)
+    args = ["reproduce", "mpe", "--quick", "--out", str(tmp_path), "--backend", "ray", "--workers", "2"]
+    assert main([*args, "--no-progress"]) == 0
+    assert made == ["ray"] and "wall time" in capsys.readouterr().out
+    with open(tmp_path / "mpe" / "mpe.csv") as fh:
+        assert [r["algo"] for r in csv.DictReader(fh)] == [*mpe.MPE_ALGOS, mpe.BEHAVIOUR_ROW]

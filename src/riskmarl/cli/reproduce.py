@@ -11,7 +11,6 @@ from collections.abc import Callable
 from riskmarl.cli.common import add_config_file
 from riskmarl.cli.sweep import add_backend_arguments
 from riskmarl.data.online_dqn import OnlineDQNConfig
-from riskmarl.errors import ConfigError
 from riskmarl.experiments.registry import (
     EXPERIMENT_DEFS,
     EXPERIMENTS,
@@ -58,7 +57,7 @@ experiments (Sec. VI of the paper, and two beyond it; dataset fractions as the p
             discrete actions; pip install 'riskmarl[mpe]'): a medium dataset around an online
             independent DQN, then MA-BC, MA-CCQL, MA-QMIX-CQL, MA-CCQR, MA-CCQR-IQN and CFCQL with the
             seeds, and the behaviour policy; DIR/mpe/mpe.csv, mpe.md (mean and 95 % interval of the
-            average return and CVaR_0.15, in the env's units) and report.md; local backend only;
+            average return and CVaR_0.15, in the env's units) and report.md, on the same backends;
             --collect-episodes sets the online DQN's episodes
 """
 
@@ -250,12 +249,10 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_mpe(args: argparse.Namespace, out: str) -> int:
     """``reproduce mpe`` (:func:`riskmarl.experiments.reproduce.reproduce_mpe`): the registry's mpe
-    cells as one sweep on the local pool."""
+    cells as one sweep on ``--backend`` (local or ray, as every other entry)."""
     # lazy: import cost: the experiments only for this command
     from riskmarl.experiments.reproduce import reproduce_mpe
 
-    if args.backend != "local":
-        raise ConfigError("--backend: reproduce mpe runs on the local backend only; allowed: local")
     result = reproduce_mpe(
         out,
         seeds=args.seeds,
@@ -265,6 +262,8 @@ def _run_mpe(args: argparse.Namespace, out: str) -> int:
         epochs=args.epochs,
         eval_episodes=args.eval_episodes,
         progress=not args.no_progress,
+        backend=args.backend,
+        address=args.address,
     )
     if result["failed"]:
         print(f"{len(result['failed'])} cells failed; see DIR/mpe/runs/<cell>/error.txt")
