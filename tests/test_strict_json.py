@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from riskmarl.experiments.cell import TAIL_ARRAYS_FILE, TAIL_FILE
+from riskmarl.experiments.outputs import TAIL_ARRAYS_FILE, TAIL_FILE
 from riskmarl.experiments.tails import TAIL_CVAR_KEYS, read_tail
 from riskmarl.io import atomic_write_json, json_text, number_or_nan, strict_json_value
 

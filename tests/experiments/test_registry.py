@@ -12,7 +12,7 @@ from fakes_sweep import FakeTrainer, fake_collect
 
 from riskmarl.algos import ALGORITHMS
 from riskmarl.experiments import cell as cell_module
-from riskmarl.experiments import groups
+from riskmarl.experiments import groups, outputs
 from riskmarl.experiments.registry import EXPERIMENT_DEFS, experiment_cells, make_idle_cell, resolve_profile
 from riskmarl.experiments.spec import CellSpec, expand_grid, merge_cells
 from riskmarl.experiments.sweep import run_sweep
@@ -82,14 +82,14 @@ def test_finished_cell_computes_a_missing_extra_only(tmp_path: Path, monkeypatch
     assert first["status"] == "done"
 
     def fake_trajectory(c: CellSpec, run_dir: Path) -> None:
-        (run_dir / cell_module.TRAJECTORY_FILE).write_text("positions")
+        (run_dir / outputs.TRAJECTORY_FILE).write_text("positions")
 
     monkeypatch.setitem(cell_module.EXTRA_FUNCTIONS, "trajectory", fake_trajectory)
     wanted = dataclasses.replace(cell, extras=("trajectory",))
     run_dir = tmp_path / "runs" / cell.name
     assert not cell_module.is_complete(tmp_path, wanted) and cell_module.is_complete(tmp_path, cell)
     again = cell_module.execute_cell(wanted.to_dict(), str(tmp_path), FakeTrainer(), fake_collect)
-    assert again["status"] == "done" and (run_dir / cell_module.TRAJECTORY_FILE).is_file()
+    assert again["status"] == "done" and (run_dir / outputs.TRAJECTORY_FILE).is_file()
     assert len((run_dir / "calls.txt").read_text().splitlines()) == 1  # trained once
     assert cell_module.execute_cell(wanted.to_dict(), str(tmp_path), FakeTrainer(), fake_collect)["status"] == (
         "skipped"

@@ -12,6 +12,7 @@ import torch
 from riskmarl.envs import get_preset
 from riskmarl.envs.animate import replay
 from riskmarl.experiments import cell as cell_module
+from riskmarl.experiments import outputs
 from riskmarl.experiments import report as rp
 from riskmarl.experiments.paper import PAPER_TABLE3
 from riskmarl.experiments.plots import TrajectoryPanel, trajectories_figure
@@ -71,7 +72,7 @@ def fake_fig6(out: Path, with_actions: bool = True) -> list[CellSpec]:
         arrays = {"positions": episode.positions, "in_risk_region": episode.in_risk_region, "seed": np.int64(5)}
         if with_actions:
             arrays["actions"] = episode.actions
-        np.savez(cell_module.run_dir_of(out, cell) / cell_module.TRAJECTORY_FILE, **arrays)
+        np.savez(cell_module.run_dir_of(out, cell) / outputs.TRAJECTORY_FILE, **arrays)
     return cells
 
 
@@ -111,7 +112,7 @@ def test_fig6_without_recorded_actions_says_how_to_get_the_filmstrip(tmp_path: P
 
 def test_fig6_filmstrip_of_a_file_that_does_not_replay_is_refused(tmp_path: Path) -> None:
     cells = fake_fig6(tmp_path)
-    path = cell_module.run_dir_of(tmp_path, cells[0]) / cell_module.TRAJECTORY_FILE
+    path = cell_module.run_dir_of(tmp_path, cells[0]) / outputs.TRAJECTORY_FILE
     with np.load(path) as data:
         arrays = {k: data[k] for k in data.files}
     arrays["positions"] = (arrays["positions"] + 1) % 10  # not the cells the actions lead to
@@ -128,9 +129,9 @@ def test_the_trajectory_extra_records_actions_that_replay_its_episode(tmp_path: 
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     net = AgentMLP(NetSpec(env.n_uavs, env.state_dim, env.n_actions, n_quantiles=2, hidden=(8,)))
-    save_policy(run_dir / cell_module.POLICY_FILE, net, env)
-    cell_module.record_trajectory(cell, run_dir)
-    with np.load(run_dir / cell_module.TRAJECTORY_FILE) as data:
+    save_policy(run_dir / outputs.POLICY_FILE, net, env)
+    outputs.record_trajectory(cell, run_dir)
+    with np.load(run_dir / outputs.TRAJECTORY_FILE) as data:
         assert data["actions"].shape == (env.episode_length, env.n_uavs)
         episode = replay(env, int(data["seed"]), data["actions"])
         np.testing.assert_array_equal(episode.positions, data["positions"])

@@ -18,6 +18,7 @@ from riskmarl.data import dataset_card, load_dataset
 from riskmarl.envs import resolve
 from riskmarl.evaluate import TAIL_KEYS, visit_counts
 from riskmarl.experiments import cell as cell_module
+from riskmarl.experiments import outputs
 from riskmarl.experiments import render_tail as render_module
 from riskmarl.experiments import report as rp
 from riskmarl.experiments.plots import VisitPanel, risk_outline, visits_figure
@@ -95,7 +96,7 @@ def write_fake_tail(
     metrics = {**dict.fromkeys(TAIL_CVAR_KEYS, cvar), WORSE_KEY: worse}
     if stuck is not None:
         metrics[STUCK_KEY] = stuck
-    cell_module.write_tail(run_dir, np.array(returns), counts, metrics, worst, eval_seed=7)
+    outputs.write_tail(run_dir, np.array(returns), counts, metrics, worst, eval_seed=7)
 
 
 def fake_context(tmp_path: Path) -> Context:

@@ -32,7 +32,7 @@ from typing import Any
 from riskmarl.algos import ALGORITHMS
 from riskmarl.evaluate import TEST_SEED
 from riskmarl.experiments import report as rp
-from riskmarl.experiments.cell import FRONTIER_FILE, run_dir_of
+from riskmarl.experiments.cell import run_dir_of
 from riskmarl.experiments.frontier import (
     TABLE_COLUMNS,
     difference_of_means,
@@ -44,6 +44,7 @@ from riskmarl.experiments.frontier import (
 )
 from riskmarl.experiments.frontier_figure import CSV_FILE, frontier_figure
 from riskmarl.experiments.groups import paper_name
+from riskmarl.experiments.outputs import FRONTIER_FILE
 from riskmarl.experiments.registry import FRONTIER_MEASURES as MEASURES
 from riskmarl.experiments.registry import frontier_episodes
 from riskmarl.experiments.render_parts import (

@@ -20,7 +20,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from riskmarl.experiments.cell import METRICS_FILE, TEST_FILE, run_dir_of
+from riskmarl.experiments.cell import run_dir_of
+from riskmarl.experiments.outputs import METRICS_FILE, TEST_FILE
 from riskmarl.experiments.registry import BEHAVIOUR_ROW, MPE_ALGOS, MPE_ENV, MPE_KWARGS, MpeProfile
 from riskmarl.experiments.report import markdown_table
 from riskmarl.experiments.spec import CellSpec

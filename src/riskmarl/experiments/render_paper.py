@@ -19,8 +19,9 @@ from riskmarl.algos import ALGORITHMS
 from riskmarl.envs import resolve
 from riskmarl.experiments import report as rp
 from riskmarl.experiments.aggregate import Curve, curve
-from riskmarl.experiments.cell import TRAJECTORY_FILE, run_dir_of
+from riskmarl.experiments.cell import run_dir_of
 from riskmarl.experiments.groups import CENTRAL_OF, CONSERVATIVE_QUANTILE_INDEPENDENT, PLAIN_INDEPENDENT
+from riskmarl.experiments.outputs import TRAJECTORY_FILE
 from riskmarl.experiments.paper import PAPER_TABLE3
 from riskmarl.experiments.plots import (
     CurvePanel,

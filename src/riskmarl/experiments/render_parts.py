@@ -21,8 +21,9 @@ from matplotlib.figure import Figure
 
 from riskmarl.experiments import report as rp
 from riskmarl.experiments.aggregate import Curve
-from riskmarl.experiments.cell import METRICS_FILE, TAIL_FILE, run_dir_of
+from riskmarl.experiments.cell import run_dir_of
 from riskmarl.experiments.groups import paper_name
+from riskmarl.experiments.outputs import METRICS_FILE, TAIL_FILE
 from riskmarl.experiments.plots import (
     figure_paths,
 )

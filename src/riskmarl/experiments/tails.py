@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from riskmarl.evaluate import RETURN_SCALE, STUCK_KEY, TAIL_KEYS
-from riskmarl.experiments.cell import TAIL_ARRAYS_FILE, TAIL_FILE
+from riskmarl.experiments.outputs import TAIL_ARRAYS_FILE, TAIL_FILE
 from riskmarl.io import number_or_nan
 from riskmarl.stats import Estimate, estimate
 
