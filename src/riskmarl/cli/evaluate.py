@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from riskmarl.cli.common import override_report, print_overrides
+from riskmarl.cli.trust import add_trust_arguments, trust_stored_env
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.envs import EnvConfig, get_preset
 from riskmarl.envs.batch import episode_size
@@ -113,6 +114,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "(.npz is added when missing, as numpy does; the folder must exist; an existing file is replaced)"
         ),
     )
+    add_trust_arguments(p)
     add_config_arguments(
         p,
         EnvConfig,
@@ -229,6 +231,7 @@ LABELS = {
 
 def run(args: argparse.Namespace) -> int:
     policy, source = resolve_policy(args.path)
+    trust_stored_env(args, policy.env_spec, source)
     own_risk = policy.risk
     policy = policy_on_risk(policy, args.risk)
     overrides: dict[str, Any] = overrides_from_args(args, EnvConfig)

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from riskmarl.cli.trust import add_trust_arguments, trust_stored_env
 from riskmarl.envs.meta import env_meta
 from riskmarl.errors import ConfigError
 from riskmarl.evaluate import MAX_ROLLOUT_BYTES, TEST_SEED
@@ -115,6 +116,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--title", default="", help="title of the figure (default none)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON (strict: no NaN) instead of the table")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (it shows only on a terminal)")
+    add_trust_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -136,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
     for role, given in roles:
         for text in given:
             policy, source = resolve_policy(text)
+            trust_stored_env(args, policy.env_spec, source)
             runs.append(FrontierRun(text, policy, role, file_sha256(source)))
     meta = _env_meta(runs, args.violation_info)
     start = time.perf_counter()

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from riskmarl.cli.evaluate import resolve_policy
+from riskmarl.cli.trust import add_trust_arguments, trust_stored_env
 from riskmarl.envs.animate import (
     ANIMATION_DPI,
     DEFAULT_FILMSTRIP_FRAMES,
@@ -78,6 +79,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         ),
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_trust_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -111,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
     steps = parse_steps(args.steps) if args.steps is not None else None
 
     policy, source = resolve_policy(args.path)
+    trust_stored_env(args, policy.env_spec, source)
     algo = policy.meta.get("algo")
     title = f"{paper_name(algo) if isinstance(algo, str) else 'policy'} ({printable(Path(source).as_posix(), 80)})"
     draw = _draw_grid if isinstance(policy.env, EnvConfig) else _draw_env_frames  # annotated frames: UAV world

@@ -9,6 +9,7 @@ import shlex
 from typing import Any
 
 from riskmarl.cli.common import DEFAULT_SCENARIO, SCENARIO_HELP, add_config_file, add_scenario_arguments
+from riskmarl.cli.trust import TRUST_HELP, trust_stored_env
 from riskmarl.configs import overrides_from_args
 from riskmarl.envs import EnvConfig
 from riskmarl.envs.presets import preset_and_overrides
@@ -75,7 +76,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         default=None,
         metavar="MODULE:CALLABLE",
         help="a PettingZoo ParallelEnv with discrete actions instead of the UAV scenario, e.g. "
-        "mpe2.simple_spread_v4:parallel_env (docs/environments.md)",
+        "mpe2.simple_spread_v4:parallel_env (docs/environments.md); with --dataset: the dataset's env, named by "
+        "you (checked against the file's before it is imported)",
     )
     p.add_argument(
         "--env-kwargs",
@@ -88,8 +90,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         default=None,
         metavar="FILE|NAME",
         help="train every cell on this dataset (a file or a registered name) instead of collecting one; "
-        "its env is the cells' env",
+        "its env is the cells' env (a PettingZoo dataset's env is imported only when named with --env or "
+        "--trust-env)",
     )
+    p.add_argument("--trust-env", action="store_true", help=TRUST_HELP)
     p.add_argument("--epochs", type=int, default=None, help="epochs per cell (default: the learner's, 150)")
     p.add_argument(
         "--eval-episodes", type=int, default=None, help="test episodes after every epoch (default: the learner's, 100)"
@@ -191,13 +195,11 @@ def sweep_env(args: argparse.Namespace) -> dict[str, Any]:
     env_text, kwargs, dataset = getattr(args, "env", None), getattr(args, "env_kwargs", None), args_dataset(args)
     if kwargs is not None and env_text is None:
         raise ConfigError("--env-kwargs: only with --env MODULE:CALLABLE (a PettingZoo env)")
-    if env_text is not None and dataset is not None:
-        raise ConfigError("--env: the cells' env is the --dataset's own; allowed: --env or --dataset, not both")
     if env_text is None and dataset is None:
         return {}
     overrides = overrides_from_args(args, EnvConfig)
     scenario_given = args.scenario != DEFAULT_SCENARIO
-    if env_text is not None:
+    if dataset is None and env_text is not None:
         if scenario_given or overrides:
             found = ", ".join(["--scenario"] * scenario_given + ["--" + k.replace("_", "-") for k in overrides])
             raise ConfigError(f"{found}: flags of the UAV scenario; found them with --env (a PettingZoo env)")
@@ -216,6 +218,10 @@ def sweep_env(args: argparse.Namespace) -> dict[str, Any]:
 
     path = str(resolve_dataset(dataset).absolute())
     env = dataset_env(path)
+    if env_text is not None and isinstance(env, EnvConfig):
+        raise ConfigError("--env: the cells' env is the --dataset's own; allowed: --env or --dataset, not both")
+    # the dataset's env is imported (by the workers too) only when the user named it: --env or --trust-env
+    trust_stored_env(args, None if isinstance(env, EnvConfig) else env, dataset)
     if scenario_given or overrides:
         given = resolve(args.scenario, **overrides)
         if not isinstance(env, EnvConfig) or given.to_dict() != env.to_dict():

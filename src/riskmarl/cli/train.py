@@ -14,6 +14,7 @@ from typing import Any
 
 from riskmarl.algos import ALGORITHMS, LearnerConfig, get_algorithm
 from riskmarl.cli.common import add_config_file
+from riskmarl.cli.trust import add_trust_arguments, trust_stored_env
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.io import json_text
 from riskmarl.runfolder import CLI_OPTIONS, POLICY_FILE, refusals_name
@@ -47,6 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     p.add_argument("--json", action="store_true", help="print the run's summary (summary.json) as JSON instead")
+    add_trust_arguments(p)
     add_config_arguments(p, TrainConfig, "training (fields of TrainConfig)", exclude=("algo", "dataset", "learner"))
     add_config_arguments(
         p,
@@ -81,6 +83,10 @@ def run(args: argparse.Namespace) -> int:
     train_fields = overrides_from_args(args, TrainConfig)
     train_fields = {k: v for k, v in train_fields.items() if k not in ("algo", "dataset", "learner")}
     config = TrainConfig(algo=algo.name, dataset=args.dataset, learner=learner, **train_fields)
+    # lazy: import cost: h5py only where a dataset is read
+    from riskmarl.data.dataset import dataset_env_spec
+
+    trust_stored_env(args, dataset_env_spec(args.dataset), args.dataset)
     with _divergence_warnings_as_lines(), refusals_name(CLI_OPTIONS):
         summary = train(config, args.out, resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
     if args.json:

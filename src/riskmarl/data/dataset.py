@@ -284,6 +284,52 @@ def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | PZEnvSp
     return ds
 
 
+def dataset_env_spec(path: str | os.PathLike[str]) -> PZEnvSpec | None:
+    """The PettingZoo env a dataset file names (None: a UAV dataset), from its metadata alone: no
+    array is read and nothing is imported (what a command checks before it trusts the env)."""
+    metadata, source = _metadata_of(path)
+    if dataset_kind(metadata) is not KINDS["pettingzoo"]:
+        return None
+    try:
+        return PZEnvSpec.from_dict(metadata["env"])
+    except (ValueError, KeyError, TypeError) as exc:  # EnvSpecError is a ValueError
+        raise _fail(source, "metadata.env", "a valid PettingZoo env spec", exc) from None
+
+
+def is_riskmarl_dataset(path: str | os.PathLike[str]) -> bool:
+    """Whether the file ``path`` is a riskmarl dataset (an HDF5 file with riskmarl's format tag), the
+    check made before a command replaces it; nothing else of the file is read."""
+    try:
+        if not Path(path).is_file() or not h5py.is_hdf5(path):
+            return False
+        with h5py.File(path, "r") as f:
+            fmt = f.attrs.get("format")
+    except (OSError, ValueError, RuntimeError, TypeError, KeyError):
+        return False
+    return (fmt.decode(errors="replace") if isinstance(fmt, bytes) else fmt) == FORMAT_NAME
+
+
+def dataset_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """A dataset file's metadata, its checksum checked, without reading any array."""
+    return _metadata_of(path)[0]
+
+
+def _metadata_of(path: str | os.PathLike[str]) -> tuple[dict[str, Any], str]:
+    given = os.fspath(path)
+    path = resolve_dataset(given)
+    source = given if path == Path(given) else str(path)
+    if not path.is_file():
+        raise _fail(source, "file", "an existing dataset file", "no such file")
+    try:
+        with h5py.File(path, "r") as f:
+            metadata = _read_metadata(f, source)
+    except DatasetError:
+        raise
+    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
+        raise _fail(source, "file", "a readable riskmarl HDF5 dataset", f"{type(exc).__name__}: {exc}") from None
+    return metadata, source
+
+
 _INSIDE = "an array stored in the file"
 
 
@@ -356,7 +402,10 @@ __all__ = [
     "arrays_sha256",
     "check_env",
     "check_pz_env",
+    "dataset_env_spec",
     "dataset_kind",
+    "dataset_metadata",
+    "is_riskmarl_dataset",
     "load_dataset",
     "save_dataset",
     "validate_dataset",

@@ -44,7 +44,7 @@ from riskmarl.envs.animate import (
     write_movie,
 )
 from riskmarl.envs.meta import EnvMeta
-from riskmarl.envs.pz import EnvRef, EnvSpecError, PZEnvSpec
+from riskmarl.envs.pz import EnvSpecError, PZEnvSpec, UntrustedEnvError
 from riskmarl.envs.pz import _close as close_env
 from riskmarl.errors import ConfigError
 from riskmarl.validation import check_int, check_seed
@@ -83,7 +83,9 @@ def rgb_env(spec: PZEnvSpec) -> Any:
     ref = spec.ref
     name = ref.text()
     try:
-        env = EnvRef(ref.import_path, {**ref.kwargs, "render_mode": RENDER_MODE}).make()
+        env = ref.with_kwargs(render_mode=RENDER_MODE).make()
+    except UntrustedEnvError:
+        raise
     except EnvSpecError:
         raise ConfigError(
             f"render: {name} has no rgb_array render ({ref.import_path} does not take render_mode='rgb_array'); "

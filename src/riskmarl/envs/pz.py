@@ -45,7 +45,15 @@ from typing import Any, Literal
 import numpy as np
 from gymnasium import spaces
 
-from riskmarl.envs.ref import EnvRef, EnvSpecError, _short, package_version
+from riskmarl.envs.ref import (
+    EnvRef,
+    EnvSpecError,
+    UntrustedEnvError,
+    _short,
+    is_trusted,
+    package_version,
+    trust_env,
+)
 from riskmarl.errors import ActionError, RiskmarlError
 from riskmarl.validation import check_int, check_seed
 
@@ -550,8 +558,10 @@ __all__ = [
     "PZBatch",
     "PZEnvSpec",
     "RandomActor",
+    "UntrustedEnvError",
     "VectorEnv",
     "fill_agent_rows",
+    "is_trusted",
     "make_vector",
     "masked_argmax",
     "masked_random_actions",
@@ -559,4 +569,5 @@ __all__ = [
     "probe_env",
     "run_episodes",
     "spec_from_cli",
+    "trust_env",
 ]

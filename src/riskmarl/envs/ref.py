@@ -3,15 +3,28 @@ called with (:class:`EnvRef`), the one-line error of an env that cannot be used
 (:class:`EnvSpecError`), and the package that provides an env (:func:`package_version`).
 
 Split from :mod:`riskmarl.envs.pz`, which builds and steps the env an :class:`EnvRef` names.
+
+**Trust.** Importing an env runs its module's code, so riskmarl imports only the envs the user
+chose. A process-wide set of trusted import paths (:func:`is_trusted`) holds every path named by
+the user: an :class:`EnvRef` built in code or parsed from ``--env`` (:meth:`EnvRef.parse`) is
+trusted, and so is one passed to :func:`trust_env` (``--trust-env``). A reference read from a
+file (:meth:`EnvRef.from_dict`: a dataset's, a policy file's, a sweep cell's) is not: resolving it
+(:meth:`EnvRef.resolve`, :meth:`EnvRef.make`) raises :class:`UntrustedEnvError` before anything
+is imported, in one line naming both ways out. The set is passed on to the processes riskmarl
+starts (sweep workers) through the environment variable ``RISKMARL_TRUSTED_ENVS`` (import paths
+separated by commas), which a user may also set. ``docs/security.md`` describes the model.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import importlib
 import importlib.metadata
 import json
+import os
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,6 +38,68 @@ _EXAMPLE = "mpe2.simple_spread_v4:parallel_env"
 
 class EnvSpecError(ConfigError):
     """A PettingZoo env named on the command line cannot be used (one line; CLI exit status 2)."""
+
+
+class UntrustedEnvError(EnvSpecError):
+    """An env named by a file (not by the user) was to be imported (one line; CLI exit status 2)."""
+
+
+#: The environment variable that carries the trusted import paths to the processes riskmarl starts.
+TRUST_ENV_VAR = "RISKMARL_TRUSTED_ENVS"
+
+#: The import paths the user named in this process (:func:`is_trusted`).
+_TRUSTED: set[str] = {p for p in os.environ.get(TRUST_ENV_VAR, "").split(",") if p}
+
+#: True while :meth:`EnvRef.from_dict` builds a reference read from a file (not trusted).
+_FROM_FILE: contextvars.ContextVar[bool] = contextvars.ContextVar("riskmarl_env_from_file", default=False)
+
+
+def trust_env(ref: EnvRef | str) -> None:
+    """Trust the env ``ref`` (an :class:`EnvRef` or an import path ``MODULE:CALLABLE``) in this
+    process and the processes it starts: what ``--trust-env`` does for the env a file names."""
+    path = ref.import_path if isinstance(ref, EnvRef) else EnvRef(ref).import_path
+    _add_trusted(path)
+
+
+def _add_trusted(path: str) -> None:
+    if path not in _TRUSTED:
+        _TRUSTED.add(path)
+        os.environ[TRUST_ENV_VAR] = ",".join(sorted(_TRUSTED))
+
+
+@contextlib.contextmanager
+def reading_file() -> Iterator[None]:
+    """Within: the references built (``EnvRef(...)``, :func:`trust_in_code`) are read from a file
+    and gain no trust (what :meth:`EnvRef.from_dict` does; for the loaders of other records)."""
+    token = _FROM_FILE.set(True)
+    try:
+        yield
+    finally:
+        _FROM_FILE.reset(token)
+
+
+def trust_in_code(data: Any) -> None:
+    """Trust the env of ``data`` (:meth:`EnvRef.to_dict`), an env named in code, unless it is read
+    from a file (inside :func:`reading_file`); a malformed ``data`` is left to its own checks."""
+    if _FROM_FILE.get() or not isinstance(data, dict):
+        return
+    path = data.get("import_path")
+    if isinstance(path, str) and _IMPORT_PATH.match(path):
+        _add_trusted(path)
+
+
+def is_trusted(ref: EnvRef) -> bool:
+    """Whether the import path of ``ref`` was named by the user (see the module docstring)."""
+    return ref.import_path in _TRUSTED
+
+
+def untrusted_message(ref: EnvRef, where: str = "a file") -> str:
+    """The one line that refuses to import the env of ``ref``, read from ``where``."""
+    return (
+        f"{where} names the env {ref.import_path}; riskmarl imports an env named in a file only when you "
+        f"name it: pass --env {ref.import_path} (checked against the file's before anything is imported) "
+        "or --trust-env (only for a file you trust: importing runs the module's code)"
+    )
 
 
 def _short(exc: BaseException, limit: int = 160) -> str:
@@ -52,6 +127,8 @@ class EnvRef:
         except (TypeError, ValueError) as exc:
             raise EnvSpecError(f"--env-kwargs: not JSON values ({_short(exc)}); allowed: a JSON object") from None
         object.__setattr__(self, "kwargs", canonical)
+        if not _FROM_FILE.get():
+            _add_trusted(self.import_path)
 
     @classmethod
     def parse(cls, import_path: str, kwargs_json: str | None = None) -> EnvRef:
@@ -85,12 +162,22 @@ class EnvRef:
 
     @classmethod
     def from_dict(cls, data: Any) -> EnvRef:
+        """The reference of :meth:`to_dict`, as read from a file: not trusted (the module docstring)."""
         if not isinstance(data, dict) or set(data) != {"import_path", "kwargs"}:
             raise EnvSpecError(f"env.ref: {str(data)[:100]} is not an object with import_path and kwargs")
-        return cls(data["import_path"], data["kwargs"])
+        with reading_file():
+            return cls(data["import_path"], data["kwargs"])
+
+    def with_kwargs(self, **extra: Any) -> EnvRef:
+        """This env with more keyword arguments; trusted only if this one is (no trust is gained)."""
+        with reading_file():
+            return EnvRef(self.import_path, {**self.kwargs, **extra})
 
     def resolve(self) -> Callable[..., Any]:
-        """Import the module and look the callable up; :class:`EnvSpecError` if either fails."""
+        """Import the module and look the callable up; :class:`EnvSpecError` if either fails, and
+        :class:`UntrustedEnvError` (before importing anything) if the user did not name the env."""
+        if not is_trusted(self):
+            raise UntrustedEnvError(untrusted_message(self))
         module_name, attr = self.import_path.split(":", 1)
         try:
             obj: Any = importlib.import_module(module_name)

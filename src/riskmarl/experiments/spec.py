@@ -188,6 +188,10 @@ class CellSpec:
                 f"data: {', '.join(sorted(self.data))}: collection parameters, for a cell that trains on a given "
                 "dataset; allowed: none"
             )
+        if self.pz_env is not None:  # a cell built in code names its env; from_dict's (a file's) does not
+            from riskmarl.envs.ref import trust_in_code  # lazy: import cost: gymnasium and PettingZoo
+
+            trust_in_code(self.pz_env)
         if self.kind == "idle" and not self.is_scenario:
             raise ConfigError("kind: an idle cell evaluates a UAV scenario's idle policy; allowed: a UAV scenario")
         if self.test_episodes is not None:
@@ -288,6 +292,14 @@ class CellSpec:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> CellSpec:
+        """The cell of :meth:`to_dict`, as read from a file: its PettingZoo env is not trusted."""
+        from riskmarl.envs.ref import reading_file  # lazy: import cost: gymnasium and PettingZoo
+
+        with reading_file():
+            return cls._from_dict(data)
+
+    @classmethod
+    def _from_dict(cls, data: dict[str, Any]) -> CellSpec:
         return cls(
             algo=data["algo"],
             seed=int(data["seed"]),
