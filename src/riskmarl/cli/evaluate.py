@@ -15,7 +15,7 @@ from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.envs import EnvConfig, get_preset
 from riskmarl.envs.batch import episode_size
 from riskmarl.envs.meta import env_meta
-from riskmarl.errors import CheckpointError, ConfigError
+from riskmarl.errors import CheckpointError, ConfigError, DatasetError
 from riskmarl.evaluate import (
     MAX_ROLLOUT_BYTES,
     TAIL_LEVELS,
@@ -244,7 +244,8 @@ def run(args: argparse.Namespace) -> int:
     target = rollout_target(args.save_rollout) if args.save_rollout else None
     if target is not None and not episode_size(env).positions:
         raise ConfigError(f"--save-rollout: records the agents' cells; {meta.name} has none")
-    dataset, worst = dataset_worst(args.dataset, source, policy.env_spec)
+    own_config = policy.env_config if policy.env_spec is None else None
+    dataset, worst = dataset_worst(args.dataset, source, policy.env_spec, own_config)
     changed = override_report(overrides, policy.env, "policy")
     print_overrides("evaluating", changed, "policy", "policy's scenario")
     result = rollout(
@@ -333,30 +334,23 @@ def _print_tail(tail: dict[str, float], worst: float | None, episodes: int, unit
 
 
 def dataset_worst(
-    given: str | None, source: Path, env_spec: PZEnvSpec | None = None
+    given: str | None, source: Path, env_spec: PZEnvSpec | None = None, env_config: EnvConfig | None = None
 ) -> tuple[Path | None, float | None]:
     """The dataset whose worst complete episode the test episodes are compared with, and that
     episode's return / 1000: ``--dataset`` if given, else the dataset a run folder was trained on
     when its file is still where the run recorded it, with the same checksum (else none).
 
     ``env_spec``: the PettingZoo env of the policy; a ``--dataset`` of another env (or a UAV one)
-    is refused (:class:`~riskmarl.errors.DatasetError`), as is a PettingZoo dataset for a UAV policy."""
+    is refused (:class:`~riskmarl.errors.DatasetError`), as is a PettingZoo dataset for a UAV policy.
+    ``env_config``: the UAV scenario of the policy; a ``--dataset`` of another scenario is refused."""
     # lazy: import cost: h5py only when a dataset is read
     from riskmarl.data import load_dataset
     from riskmarl.data.card import worst_episode_return
 
     path: Path | None = Path(given) if given else None
     if path is None:
-        run_dir = source.parent.parent if source.parent.name == "checkpoints" else source.parent
-        try:
-            info = json.loads((run_dir / "config.json").read_text())
-            recorded = Path(info["train"]["dataset"])
-            sha = info["dataset_sha256"]
-        except (OSError, ValueError, KeyError, TypeError):
-            return None, None
-        if not recorded.is_absolute():
-            recorded = Path.cwd() / recorded
-        if not recorded.is_file():
+        recorded, sha = recorded_dataset(source)
+        if recorded is None:
             return None, None
         data = load_dataset(recorded)
         if data.metadata.get("sha256") != sha:
@@ -369,4 +363,55 @@ def dataset_worst(
                 f"--dataset: {path} is of the PettingZoo env {data.env_spec.ref.text()}; allowed: a dataset "
                 "of the policy's UAV scenario"
             )
+        if env_spec is None and env_config is not None:
+            _same_scenario(path, data.env_config, env_config)
     return path, worst_episode_return(data)
+
+
+def _same_scenario(path: Path, found: EnvConfig, own: EnvConfig) -> None:
+    """A ``--dataset`` of another UAV scenario than the policy's (e.g. 3 UAVs for a 2-UAV policy)
+    is refused in one line naming the first field that differs: its returns are not comparable."""
+    # lazy: import cost: h5py only when a dataset is read
+    from riskmarl.data.dataset import check_env
+
+    try:
+        check_env(str(path), found, own)
+    except DatasetError as exc:  # FILE: env_config.FIELD: expected ..., found ...
+        raise ConfigError(
+            f"--dataset: {exc} (the policy's scenario against the dataset's); allowed: a dataset of the "
+            "policy's own scenario, whose returns compare with the policy's"
+        ) from None
+
+
+#: The file names a run's own dataset may have for the default lookup of :func:`dataset_worst`
+#: (what `riskmarl collect` and the registry write): any other path a config.json names is not opened.
+DATASET_SUFFIXES = (".h5", ".hdf5")
+
+
+def recorded_dataset(source: Path) -> tuple[Path | None, str | None]:
+    """The dataset file a run folder's ``config.json`` records, and its recorded checksum, when it
+    may be opened: a regular file named like a dataset (:data:`DATASET_SUFFIXES`) whose metadata
+    (read alone, no array) holds the same checksum. Else ``(None, None)``, with nothing else opened:
+    a config.json is a file, not the user, so the path it names is checked before it is read."""
+    # lazy: import cost: h5py only when a dataset is read
+    from riskmarl.data.dataset import dataset_metadata
+
+    run_dir = source.parent.parent if source.parent.name == "checkpoints" else source.parent
+    try:
+        info = json.loads((run_dir / "config.json").read_text())
+        recorded = Path(info["train"]["dataset"])
+        sha = info["dataset_sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None, None
+    if not isinstance(sha, str) or recorded.suffix.lower() not in DATASET_SUFFIXES:
+        return None, None
+    if not recorded.is_absolute():
+        recorded = Path.cwd() / recorded
+    if recorded.is_symlink() or not recorded.is_file():
+        return None, None
+    try:
+        if dataset_metadata(recorded).get("sha256") != sha:
+            return None, None
+    except DatasetError:  # not a readable dataset: no comparison
+        return None, None
+    return recorded, sha
