@@ -92,8 +92,9 @@ def test_collect_refuses_an_existing_policy_file(tmp_path: Path, capsys: pytest.
 
 def test_collect_overwrite_replaces_dataset_and_policy(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "x.h5"
-    out.write_bytes(b"old data")
-    behaviour_policy_path(out).write_bytes(b"old policy")
+    with h5py.File(out, "w") as f:  # an old dataset and policy file of riskmarl's (their format tags)
+        f.attrs["format"] = np.bytes_(b"riskmarl-dataset")
+    torch.save({"format": "riskmarl-policy"}, behaviour_policy_path(out))
     assert main(["collect", "--out", str(out), "--overwrite", *ONLINE]) == 0
     assert load_dataset(out).metadata["behaviour"]["policy_file"] == "x.policy.pt"
     assert torch.load(behaviour_policy_path(out), weights_only=True)["format"] == "riskmarl-policy"

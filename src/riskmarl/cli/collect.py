@@ -13,13 +13,15 @@ from riskmarl.cli.common import DEFAULT_SCENARIO, add_config_file, add_scenario_
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.data import BEHAVIOURS, behaviour_policy_path, collect_dataset, dataset_card, format_card, load_dataset
 from riskmarl.data.collect import DEFAULT_EPSILON, MAX_COLLECT_BYTES, max_collect_episodes
+from riskmarl.data.dataset import FORMAT_NAME, is_riskmarl_dataset
 from riskmarl.data.online_dqn import OnlineDQNConfig
 from riskmarl.data.pz_collect import collect_pz_dataset
 from riskmarl.data.registry import dataset_root, parse_name, registered_path
 from riskmarl.envs import EnvConfig, get_preset
 from riskmarl.envs.pz import EnvSpecError, spec_from_cli
-from riskmarl.errors import ConfigError
-from riskmarl.text import memory_text
+from riskmarl.errors import CheckpointError, ConfigError
+from riskmarl.policy import POLICY_FORMAT, read_format_tag
+from riskmarl.text import memory_text, printable
 
 DQN_PREFIX = "dqn-"
 #: The keys of a config file's [collect] table (docs/config-files.md).
@@ -112,7 +114,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         action="store_true",
         help=(
             "replace --out, and the behaviour policy file beside it (FILE.policy.pt), if they exist; with --name, "
-            "replace the dataset registered under that name (and its behaviour policy)"
+            "replace the dataset registered under that name (and its behaviour policy); only riskmarl's own files "
+            "(a riskmarl dataset, a riskmarl policy file: their format tags) are replaced, anything else is refused"
         ),
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -177,6 +180,8 @@ def _target(args: argparse.Namespace) -> tuple[Path, str | None]:
                 "(e.g. -v1), or pass --overwrite to replace it"
             )
         flag, other = "--name", "another name"
+    if out.exists():
+        _refuse_foreign(flag, out, "dataset", other)
     if args.behaviour in ("online-dqn", "replay"):
         policy = behaviour_policy_path(out)
         if policy.is_dir():
@@ -186,7 +191,27 @@ def _target(args: argparse.Namespace) -> tuple[Path, str | None]:
                 f"{flag}: the behaviour policy file {policy} (saved beside the dataset) exists; allowed: {other}, "
                 "or pass --overwrite to replace it too"
             )
+        if policy.exists():
+            _refuse_foreign(flag, policy, "policy file", other)
     return out, name
+
+
+def _refuse_foreign(flag: str, path: Path, what: str, other: str) -> None:
+    """``--overwrite`` replaces only riskmarl's own files: a dataset (its HDF5 format tag) or a
+    policy file (its format tag); anything else at ``path`` is refused in one line and kept."""
+    if what == "dataset":
+        ours, tag = is_riskmarl_dataset(path), FORMAT_NAME
+    else:
+        try:
+            ours = read_format_tag(path, "policy file") == POLICY_FORMAT
+        except CheckpointError:
+            ours = False
+        tag = POLICY_FORMAT
+    if not ours:
+        raise ConfigError(
+            f"{flag}: {printable(path, 400)} exists and is not a riskmarl {what} (no {tag!r} format tag); "
+            f"--overwrite replaces only riskmarl's own files; allowed: {other}, or move the file away"
+        )
 
 
 def run(args: argparse.Namespace) -> int:
