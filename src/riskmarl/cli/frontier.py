@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from riskmarl.cli.owned import check_frontier_outputs
 from riskmarl.cli.trust import add_trust_arguments, trust_stored_env
 from riskmarl.envs.meta import env_meta
 from riskmarl.errors import ConfigError
@@ -34,7 +35,8 @@ which head takes which measure:
   A run that cannot represent a measure is skipped for it with a warning; a measure that no RUN
   can represent is an error (exit 2).
 
-outputs (DIR may exist; every file is written atomically):
+outputs (DIR may exist; every file is written atomically; a file of yours under these names is
+refused and kept unless --overwrite is given):
   DIR/frontier.csv   one row per run and measure: run, seed (the training seed, empty if unknown),
                      risk, return_avg, return_cvar (CVaR_0.15), violations_pct, mean_aoi,
                      sum_power_w, then algo, head, role (frontier / reference), return_cvar_05,
@@ -116,6 +118,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--title", default="", help="title of the figure (default none)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON (strict: no NaN) instead of the table")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (it shows only on a terminal)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help=(
+            "replace DIR/frontier.csv, .png and .pdf even when they are not a frontier's (without it, a file of "
+            "yours under those names is refused and kept; a frontier's own are replaced)"
+        ),
+    )
     add_trust_arguments(p)
     p.set_defaults(func=run)
 
@@ -133,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out: {out} is a file; allowed: a folder (new or existing)")
+    check_frontier_outputs(out, args.overwrite)
     runs = []
     roles: tuple[tuple[Role, list[str]], ...] = (("frontier", args.runs), ("reference", args.reference))
     for role, given in roles:

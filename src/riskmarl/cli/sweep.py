@@ -6,9 +6,11 @@ import argparse
 import json
 import os
 import shlex
+from pathlib import Path
 from typing import Any
 
 from riskmarl.cli.common import DEFAULT_SCENARIO, SCENARIO_HELP, add_config_file, add_scenario_arguments
+from riskmarl.cli.owned import check_sweep_outputs
 from riskmarl.cli.trust import TRUST_HELP, trust_stored_env
 from riskmarl.configs import overrides_from_args
 from riskmarl.envs import EnvConfig
@@ -310,6 +312,7 @@ def run(args: argparse.Namespace) -> int:
     from riskmarl.experiments.sweep import run_sweep
 
     cells = build_cells(args)
+    check_sweep_outputs(Path(args.out))
     command = command_line(args)
     result = run_sweep(
         cells,
