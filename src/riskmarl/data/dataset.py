@@ -43,6 +43,7 @@ must be stored in the file itself: external storage, virtual datasets and links 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -266,7 +267,9 @@ def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | PZEnvSp
             _check_link(f, "infos", source)
             kind = dataset_kind(metadata)
             names = list(kind.arrays)
-            for name in names:
+            dims = _declared_dims(kind, metadata)
+            nodes: dict[str, h5py.Dataset] = {}
+            for name in names:  # every array's declaration checked before any array is read
                 _check_link(f, name, source)
                 if name not in f:
                     raise _fail(source, name, "an array", "missing")
@@ -274,6 +277,9 @@ def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | PZEnvSp
                 if not isinstance(node, h5py.Dataset):
                     raise _fail(source, name, "an array", type(node).__name__)
                 _check_stored_inside(node, name, source)
+                _check_declared(node, name, kind, dims, source)
+                nodes[name] = node
+            for name, node in nodes.items():
                 arrays[name] = np.asarray(node[()])
     except DatasetError:
         raise
@@ -331,6 +337,48 @@ def _metadata_of(path: str | os.PathLike[str]) -> tuple[dict[str, Any], str]:
 
 
 _INSIDE = "an array stored in the file"
+
+#: The most a compressed array may expand, raw bytes per stored byte (riskmarl writes none; gzip
+#: reaches about 1000 on constant data).
+MAX_COMPRESSION_RATIO = 1024
+
+
+def _declared_dims(kind: DatasetKind, metadata: dict[str, Any]) -> dict[str, int]:
+    """The sizes the metadata declares (``T`` rows and the env's symbols), as far as it is valid."""
+    dims: dict[str, int] = {}
+    rows = metadata.get("n_transitions")
+    if isinstance(rows, int) and not isinstance(rows, bool) and rows >= 1:
+        dims["T"] = rows
+    with contextlib.suppress(ValueError, TypeError, KeyError, AttributeError, OverflowError, RecursionError):
+        dims.update(kind.parse_env(metadata[kind.env_key])[1])  # a bad env: validate_dataset names it
+    return dims
+
+
+def _check_declared(node: h5py.Dataset, name: str, kind: DatasetKind, dims: dict[str, int], source: str) -> None:
+    """Before an array is read: its dtype and declared shape must be what the metadata says, and
+    the file must really store its bytes (``n = prod(shape) * itemsize``; at least ``n`` bytes
+    stored, ``n / MAX_COMPRESSION_RATIO`` when compressed), so that a small file declaring a huge
+    array is refused instead of allocated."""
+    dtype, symbols = kind.arrays[name]
+    if node.dtype != dtype:
+        raise _fail(source, f"{name}.dtype", dtype.name, node.dtype.name)
+    if all(s in dims for s in symbols):
+        shape = tuple(dims[s] for s in symbols)
+        if tuple(node.shape) != shape:
+            named = "[" + ", ".join(f"{s}={dims[s]}" for s in symbols) + "]"
+            why = "".join(note for symbol, note in kind.shape_notes.items() if symbol in symbols)
+            raise _fail(source, f"{name}.shape", f"{named} = {list(shape)}{why}", list(node.shape))
+    declared = int(np.prod(node.shape, dtype=np.float64) * node.dtype.itemsize) if node.shape else node.dtype.itemsize
+    stored = int(node.id.get_storage_size())
+    filtered = node.id.get_create_plist().get_nfilters() > 0
+    needed = -(-declared // MAX_COMPRESSION_RATIO) if filtered else declared
+    if stored < needed:
+        raise _fail(
+            source,
+            name,
+            f"{list(node.shape)} {dtype.name} stored in the file ({declared:,} bytes)",
+            f"{stored:,} bytes stored (a file of {os.path.getsize(node.file.filename):,} bytes)",
+        )
 
 
 def _check_link(f: h5py.File, name: str, source: str) -> None:
