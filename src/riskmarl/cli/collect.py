@@ -18,7 +18,7 @@ from riskmarl.data.online_dqn import OnlineDQNConfig
 from riskmarl.data.pz_collect import collect_pz_dataset
 from riskmarl.data.registry import dataset_root, parse_name, registered_path
 from riskmarl.envs import EnvConfig, get_preset
-from riskmarl.envs.pz import EnvSpecError, spec_from_cli
+from riskmarl.envs.pz import MAX_EPISODE_STEPS, EnvSpecError, spec_from_cli
 from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.policy import POLICY_FORMAT, read_format_tag
 from riskmarl.text import memory_text, printable
@@ -125,7 +125,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         metavar="MODULE:CALLABLE",
         help=(
             "collect in a PettingZoo ParallelEnv with Discrete actions instead of the UAV grid world, e.g. "
-            "mpe2.simple_spread_v4:parallel_env (docs/environments.md); the --scenario flags do not apply"
+            "mpe2.simple_spread_v4:parallel_env (docs/environments.md); the --scenario flags do not apply; "
+            f"each episode must end within {MAX_EPISODE_STEPS:,} steps (longer ones are refused)"
         ),
     )
     p.add_argument(

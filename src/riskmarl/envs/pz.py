@@ -62,6 +62,9 @@ StateSource = Literal["state", "concat"]
 #: Where an env's action masks come from (``none``: every action of the agent's space is allowed).
 MaskSource = Literal["none", "obs", "info", "method"]
 MASK_SOURCES: tuple[str, ...] = ("none", "obs", "info", "method")
+#: The most steps riskmarl runs one episode of a PettingZoo env for (:class:`VectorEnv`): an episode
+#: that has not ended by then is refused in one line instead of running forever.
+MAX_EPISODE_STEPS = 100_000
 
 
 @dataclass(frozen=True)
@@ -202,7 +205,7 @@ def _probe(env: Any, ref: EnvRef) -> PZEnvSpec:
         dict_masks.append(has_mask)
     try:
         _, infos = env.reset(seed=0)
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:
         raise EnvSpecError(f"--env: {path} failed at reset(seed=0) ({_short(exc)})") from None
     mask_source: MaskSource = "none"
     if any(dict_masks):
@@ -291,10 +294,14 @@ class VectorEnv:
     (:func:`run_episodes` is that loop.)
     """
 
-    def __init__(self, spec: PZEnvSpec, num_envs: int = 1) -> None:
+    def __init__(self, spec: PZEnvSpec, num_envs: int = 1, max_episode_steps: int | None = None) -> None:
         if isinstance(num_envs, np.integer):
             num_envs = int(num_envs)
         check_int("num_envs", num_envs, 1)
+        max_episode_steps = MAX_EPISODE_STEPS if max_episode_steps is None else max_episode_steps
+        check_int("max_episode_steps", max_episode_steps, 1)
+        #: An episode still running after this many steps raises :class:`EnvSpecError`.
+        self.max_episode_steps = int(max_episode_steps)
         self.spec = spec
         self.num_envs = int(num_envs)
         self.envs = [spec.ref.make() for _ in range(self.num_envs)]
@@ -331,7 +338,11 @@ class VectorEnv:
         seeds = self._seeds(seed)
         batch = self._empty()
         for e, env in enumerate(self.envs):
-            obs, infos = env.reset(seed=seeds[e])
+            try:
+                obs, infos = env.reset(seed=seeds[e])
+            except (Exception, SystemExit) as exc:  # the env's own code: one line naming it and the call
+                path = self.spec.ref.import_path
+                raise EnvSpecError(f"--env: {path}: reset(seed={seeds[e]}) failed ({_short(exc)})") from None
             self._fill(batch, e, env, obs, infos)
         self.done[:] = False
         self.steps[:] = 0
@@ -360,7 +371,13 @@ class VectorEnv:
                 continue
             row = acts[e]
             joint = {agent: int(row[index[agent]]) for agent in env.agents}
-            obs, rew, terms, truncs, info = env.step(joint)
+            try:
+                obs, rew, terms, truncs, info = env.step(joint)
+            except (Exception, SystemExit) as exc:  # the env's own code: one line naming it and the call
+                raise EnvSpecError(
+                    f"--env: {self.spec.ref.import_path}: step() failed at step {self.steps[e] + 1} of an episode "
+                    f"({_short(exc)})"
+                ) from None
             for agent, value in rew.items():
                 agent_rewards[e, index[agent]] = value
             for agent in joint:
@@ -370,6 +387,12 @@ class VectorEnv:
             self._fill(batch, e, env, obs, info)
             infos[e] = info
             self.steps[e] += 1
+            if env.agents and self.steps[e] >= self.max_episode_steps:
+                bound = f"{self.max_episode_steps:,} steps"
+                raise EnvSpecError(
+                    f"--env: {self.spec.ref.import_path}: an episode has not ended after {bound}; allowed: episodes "
+                    f"that end (terminated or truncated) within {bound}"
+                )
             if not env.agents:
                 self.done[e] = True
                 if any(bool(truncs.get(a, False)) for a in joint):
@@ -550,6 +573,7 @@ def make_vector(spec: PZEnvSpec, num_envs: int = 1) -> VectorEnv:
 
 __all__ = [
     "MASK_SOURCES",
+    "MAX_EPISODE_STEPS",
     "ActFn",
     "EnvRef",
     "EnvSpecError",

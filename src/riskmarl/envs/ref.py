@@ -103,6 +103,8 @@ def untrusted_message(ref: EnvRef, where: str = "a file") -> str:
 
 
 def _short(exc: BaseException, limit: int = 160) -> str:
+    if isinstance(exc, SystemExit):
+        return f"it called sys.exit({exc.code!r})"
     text = " ".join(f"{type(exc).__name__}: {exc}".split())
     return text if len(text) <= limit else text[:limit] + "..."
 
@@ -181,7 +183,7 @@ class EnvRef:
         module_name, attr = self.import_path.split(":", 1)
         try:
             obj: Any = importlib.import_module(module_name)
-        except Exception as exc:  # an import runs arbitrary code: any failure means "does not resolve"
+        except (Exception, SystemExit) as exc:  # an import runs arbitrary code: any failure means "does not resolve"
             raise EnvSpecError(f"--env: {self.import_path!r} does not resolve ({_short(exc)})") from None
         for part in attr.split("."):
             try:
@@ -200,7 +202,7 @@ class EnvRef:
         fn = self.resolve()
         try:
             env = fn(**self.kwargs)
-        except Exception as exc:
+        except (Exception, SystemExit) as exc:
             raise EnvSpecError(
                 f"--env-kwargs: {json.dumps(self.kwargs, sort_keys=True)[:120]} rejected by {self.import_path} "
                 f"({_short(exc)})"
