@@ -12,7 +12,9 @@ tasks; the scheduler in :mod:`riskmarl.experiments.sweep` decides what to run.
 - :class:`RayBackend`: each task is a Ray task with ``num_cpus=1`` on the cluster at ``address``;
   without an address a local Ray is started for the sweep (``include_dashboard=False``,
   ``num_cpus=workers``) and stopped at the end; every process of that local Ray listens on the
-  loopback address 127.0.0.1 only (:func:`loopback_ray`). Ray is imported only here and only when
+  loopback address 127.0.0.1 only (:func:`loopback_ray`), and ends with the sweep's process even
+  after ``kill -9`` (its agents included: a watcher process, :mod:`riskmarl.experiments.ray_reaper`).
+  Ray is imported only here and only when
   chosen; install it with ``pip install riskmarl[ray]``. On a multi-machine cluster the sweep
   folder must be on a file system that every node sees, and every node needs riskmarl installed.
 """
@@ -33,6 +35,7 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Literal, Protocol
 
 from riskmarl.errors import ConfigError
+from riskmarl.experiments.ray_reaper import Reaper, ray_session_name, start_reaper
 from riskmarl.validation import check_int
 
 BackendName = Literal["local", "ray"]
@@ -233,6 +236,7 @@ class RayBackend:
         ray = import_ray()
         self._ray = ray
         self._owns_cluster = False
+        self._reaper: Reaper | None = None
         if not ray.is_initialized():
             if address:
                 try:
@@ -253,6 +257,7 @@ class RayBackend:
                         _node_ip_address=LOOPBACK,
                     )
                 self._owns_cluster = True
+                self._reaper = start_reaper(ray_session_name(ray))  # its processes end with this one
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.capacity = max(1, min(cpus, check_workers(workers))) if workers and address else max(1, cpus)
         self._task = ray.remote(num_cpus=1, max_retries=0)(_run_task)
@@ -277,6 +282,9 @@ class RayBackend:
     def close(self, cancel: bool = False) -> None:
         if self._owns_cluster:
             self._ray.shutdown()
+        if self._reaper is not None:
+            self._reaper.stop()
+            self._reaper = None
 
 
 def check_workers(workers: int | None) -> int:
