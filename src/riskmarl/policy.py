@@ -320,7 +320,8 @@ class ParallelPolicy:
     ``env`` (optional, the env being played): where method masks are read and, when an observation
     has to be flattened, its space (without it a copy of the policy's env is built for the spaces)::
 
-        env = riskmarl.envs.make("paper-2uav")          # or policy.env_spec.ref.make() for a PettingZoo env
+        env = riskmarl.envs.make("paper-2uav")  # a PettingZoo env: policy.env_spec.ref.make(), once you
+                                                # trust it (riskmarl.envs.pz.trust_env; docs/security.md)
         policy = ParallelPolicy(load_policy("runs/ccqr/policy.pt"))
         obs, infos = env.reset(seed=0)
         while env.agents:
