@@ -78,7 +78,12 @@ RUN_VERSION = 1
 #: Columns of ``metrics.csv``, in order.
 LOSS_KEYS = ("loss", "td_loss", "cql_loss")
 TIMING_KEYS = ("train_s", "eval_s")
-METRICS_COLUMNS = ("epoch", *LOSS_KEYS, *METRIC_KEYS, *TIMING_KEYS)
+#: The value diagnostics after every epoch (:class:`riskmarl.value_checks.EpochProbe`), the last
+#: columns; rows written before them (an older checkpoint's history) have them as NaN.
+DIAGNOSTIC_KEYS = ("value_ratio", "value_corr", "bellman_iters")
+#: The columns every history row holds (those of a checkpoint are checked against them).
+ROW_KEYS = ("epoch", *LOSS_KEYS, *METRIC_KEYS, *TIMING_KEYS)
+METRICS_COLUMNS = (*ROW_KEYS, *DIAGNOSTIC_KEYS)
 
 #: The names of a run folder.
 CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_FILE = "config.json", "metrics.csv", "summary.json", "policy.pt"
@@ -178,10 +183,10 @@ def _is_number(value: Any) -> bool:
 def _check_row(path: Any, name: str, row: Any, epoch: int | None, last: int) -> None:
     if not isinstance(row, dict):
         raise CheckpointError(f"{path}: {name}: expected a metrics row, found {_short(row)}")
-    missing = [k for k in METRICS_COLUMNS if k not in row]
+    missing = [k for k in ROW_KEYS if k not in row]
     if missing:
         raise CheckpointError(f"{path}: {name}: expected a metrics row, found one without {', '.join(missing)}")
-    bad = next((k for k in METRICS_COLUMNS if not _is_number(row[k])), None)
+    bad = next((k for k in ROW_KEYS if not _is_number(row[k])), None)
     if bad is not None:
         raise CheckpointError(f"{path}: {name}.{bad}: expected a number, found {_short(row[bad])}")
     found = row["epoch"]
@@ -276,7 +281,9 @@ class CsvLogger:
         self.path = path
 
     def write(self, history: Sequence[dict[str, Any]]) -> None:
-        write_metrics_csv(self.path, METRICS_COLUMNS, history)
+        nan = dict.fromkeys(DIAGNOSTIC_KEYS, float("nan"))  # absent from rows written before them
+        rows = (row if DIAGNOSTIC_KEYS[0] in row else nan | row for row in history)
+        write_metrics_csv(self.path, METRICS_COLUMNS, rows)
 
 
 class TensorBoardLogger:
@@ -567,6 +574,7 @@ __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "CLI_OPTIONS",
+    "DIAGNOSTIC_KEYS",
     "METRICS_COLUMNS",
     "PYTHON_OPTIONS",
     "RESUMABLE_CHANGES",

@@ -62,6 +62,7 @@ from riskmarl.runfolder import (
     seed_global_rngs,
 )
 from riskmarl.validation import check_int, check_seed, replace_config
+from riskmarl.value_checks import EpochProbe
 
 if TYPE_CHECKING:
     from riskmarl.data.dataset import OfflineDataset
@@ -361,6 +362,7 @@ class RunState:
             self.learner.to(self.device)
             self.data = self.data.to(self.device)
         self.shuffle = np.random.default_rng(config.seed)
+        self.probe = EpochProbe(self.dataset, self.data, config.learner.gamma)  # metrics.csv's last columns
         self.initial_loss = self.learner.mean_loss(self.data)  # the reference of the divergence warning
         folder = self.folder
         spec_dict = self.learner.spec.to_dict()
@@ -396,6 +398,7 @@ class RunState:
         """Append the next epoch's row, update the best one and save the epoch's files; the row."""
         epoch = len(self.history) + 1
         row = {"epoch": epoch, **losses, **metrics, "train_s": train_s, "eval_s": eval_s}
+        row |= self.probe.columns(self.learner)  # reads the learner only: no other column changes
         self.history.append(row)
         select = self.config.select_by
         is_best = self.best is None or row[select] > self.best[select]
