@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from riskmarl.diagnostics import TAIL_FRACTIONS, diagnose, learner_from_run
+from riskmarl.diagnostics import TAIL_FRACTIONS, diagnose, greedy_start_states, learner_from_run
+from riskmarl.errors import ConfigError
+from riskmarl.fqe import FQE_ITERATIONS, FQE_SEED, FQE_STEPS
 from riskmarl.io import json_text
 
 
@@ -20,7 +22,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "their correlation); at the transitions that enter the risk region, how far the learned distribution "
             "spreads below its median against how far the one-step reward does (held = their ratio: 1 = the "
             "learned tail holds the step's own penalty, near 0 = none of it); and the effective Bellman "
-            "iterations (gradient steps x target_tau). docs/diagnostics.md has the equations. Nothing is written."
+            "iterations (gradient steps x target_tau). Then the start states: at the first observations of the "
+            "run's test episodes (its eval seed), the learned value of the greedy policy's action against the "
+            "episodes' measured discounted returns; and a fitted-Q evaluation (FQE) of the greedy policy on the "
+            "data, beside that measured return. docs/diagnostics.md has the equations. Nothing is written."
         ),
     )
     p.add_argument("run", metavar="RUN", help="run folder (from `riskmarl train` or a sweep cell)")
@@ -31,6 +36,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="the dataset the run was trained on (a file or a registered name; its checksum must match the run's)",
     )
     p.add_argument("--gamma", type=float, default=None, help="discount of the return-to-go (default: the run's)")
+    p.add_argument(
+        "--eval-episodes", type=int, default=None, metavar="N",
+        help="test episodes of the start-state check (default: the run's eval_episodes; 0: no start-state check)",
+    )
+    p.add_argument(
+        "--fqe-iterations", type=int, default=FQE_ITERATIONS, metavar="K",
+        help=f"FQE iterations Q_k -> Q_(k+1) (default {FQE_ITERATIONS}; 0: no FQE)",
+    )
+    p.add_argument("--fqe-steps", type=int, default=FQE_STEPS, metavar="M",
+                   help=f"Adam steps per FQE iteration (default {FQE_STEPS})")
+    p.add_argument("--fqe-seed", type=int, default=FQE_SEED,
+                   help=f"seed of FQE's weights and batches (default {FQE_SEED})")
     p.add_argument("--json", action="store_true", help="print the checks as one JSON object")
     p.set_defaults(func=run)
 
@@ -40,8 +57,21 @@ def run(args: argparse.Namespace) -> int:
     from riskmarl.data.dataset import load_dataset
 
     dataset = load_dataset(args.dataset)
-    learner, _ = learner_from_run(args.run, dataset)
-    result = diagnose(learner, dataset, args.gamma)
+    learner, config = learner_from_run(args.run, dataset)
+    for name in ("eval_episodes", "fqe_iterations", "fqe_steps"):
+        value = getattr(args, name)
+        if value is not None and value < 0:
+            raise ConfigError(f"--{name.replace('_', '-')}: {value}; allowed: an integer >= 0")
+    gamma = learner.config.gamma if args.gamma is None else args.gamma
+    episodes = config.eval_episodes if args.eval_episodes is None else args.eval_episodes
+    env = dataset.env_config if dataset.env_spec is None else dataset.env_spec
+    start = None
+    if episodes:
+        start = greedy_start_states(learner, env, episodes, config.eval_seed, config.violation_info, gamma)
+    fqe = None
+    if args.fqe_iterations:
+        fqe = {"iterations": args.fqe_iterations, "steps": args.fqe_steps or 1, "seed": args.fqe_seed}
+    result = diagnose(learner, dataset, args.gamma, start=start, fqe=fqe)
     if args.json:
         print(json_text(result))
         return 0
@@ -72,5 +102,25 @@ def _text(result: dict[str, Any]) -> str:
             lines.append(
                 f"  tau {level:<5g} learned {_num(tail['learned_spread'][k], '9.3f')}  "
                 f"reward {_num(tail['reward_spread'][k], '9.3f')}  held {_num(tail['held'][k], '.2f')}"
+            )
+    start = result.get("start")
+    if start is not None:
+        lines += [
+            f"start states ({start['episodes']:,} test episodes, seed {start['seed']}):",
+            f"  learned value                 {_num(start['value_mean'])}",
+            f"  measured discounted return    {_num(start['return_mean'])}",
+            f"  ratio {_num(start['ratio'], '.3f')}, correlation {_num(start['correlation'], '.3f')}",
+        ]
+    fqe = result.get("fqe")
+    if fqe is not None:
+        lines += [
+            f"fitted-Q evaluation ({fqe['iterations']} iterations x {fqe['steps']} steps, seed {fqe['seed']}):",
+            f"  at the data's episode starts  {_num(fqe['start_value'])} ({fqe['start_states']:,} starts)",
+            f"  over the data                 {_num(fqe['data_value'])}",
+        ]
+        if "test_start_value" in fqe:
+            lines.append(
+                f"  at the test start states      {_num(fqe['test_start_value'])} against the measured "
+                f"{_num(fqe['test_return'])} (ratio {_num(fqe['test_ratio'], '.3f')})"
             )
     return "\n".join(lines)

@@ -86,6 +86,11 @@ class Recording:
         """``[E]``: the episode sums of :attr:`report_rewards` (raw units, not divided by the scale)."""
         return self.report_rewards.sum(axis=0)
 
+    def discounted_returns(self, gamma: float) -> np.ndarray:
+        """``[E]``: each episode's discounted sum of the training reward :attr:`rewards`,
+        ``sum_t gamma^t r_t`` (the rows after an episode's end are zeros)."""
+        return np.asarray(float(gamma) ** np.arange(self.rewards.shape[0]) @ self.rewards)
+
     def scaled_returns(self) -> np.ndarray:
         """``[E]``: the episode returns in report units (divided by ``meta.return_scale``)."""
         return self.episode_returns() / self.meta.return_scale
