@@ -42,7 +42,7 @@ if TYPE_CHECKING:
 #: Defaults: K iterations (about the UAV world's 100-step horizon), Adam steps per iteration,
 #: mini-batch, learning rate, seed.
 FQE_ITERATIONS = 100
-FQE_STEPS = 25
+FQE_STEPS = 10
 FQE_BATCH = 256
 FQE_LR = 1e-3
 FQE_SEED = 0
