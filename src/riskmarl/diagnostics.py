@@ -68,11 +68,12 @@ from riskmarl.value_checks import (
     TailCheck,
     ValueCheck,
     bellman_iterations,
-    diagnostic_taus,
     episode_ends,
+    final_checks,
     joint_values,
     quantile_at,
     returns_to_go,
+    risk_flags,
     tail_check,
     value_check,
 )
@@ -117,16 +118,6 @@ def learner_from_run(run_dir: str | os.PathLike[str], dataset: OfflineDataset) -
     except (KeyError, TypeError, RuntimeError, ValueError) as exc:
         raise CheckpointError(f"{folder}: its checkpoint does not fit its config ({type(exc).__name__})") from None
     return learner, config
-
-
-def risk_flags(dataset: OfflineDataset) -> np.ndarray | None:
-    """``[T]`` bool: the transitions at which some agent is in the risk region after the step (the
-    UAV world's ``in_risk_region``); None for a dataset without such a flag (PettingZoo datasets
-    store no violation key)."""
-    flags = dataset.infos.get("in_risk_region")
-    if flags is None:
-        return None
-    return np.asarray(np.asarray(flags, dtype=bool).reshape(len(dataset.rewards), -1).any(axis=1))
 
 
 @dataclass(frozen=True)
@@ -215,21 +206,9 @@ def diagnose(
     # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.learner import transitions_from
 
-    cfg = learner.config
-    g_value = cfg.gamma if gamma is None else float(gamma)
+    g_value = learner.config.gamma if gamma is None else float(gamma)
     data = transitions_from(dataset).to(learner.device)
-    z = joint_values(learner, data)
-    ends = episode_ends(dataset)
-    returns, complete = returns_to_go(dataset.rewards, ends, g_value)
-    out: dict[str, Any] = {
-        "gamma": g_value,
-        "value": value_check(z.mean(axis=1), returns, complete).to_dict(),
-        "updates": int(learner.updates),
-        "bellman_iterations": bellman_iterations(learner.updates, cfg.target_tau),
-    }
-    flags = risk_flags(dataset)
-    if flags is not None and z.shape[1] > 1:
-        out["tail"] = tail_check(z, diagnostic_taus(learner).double().numpy(), dataset.rewards, flags).to_dict()
+    out = final_checks(learner, dataset, data, g_value)
     if start is not None:
         out["start"] = {
             **start_state_check(learner, start).to_dict(),
@@ -237,6 +216,8 @@ def diagnose(
             "seed": start.seed,
         }
     if fqe is not None:
+        ends = episode_ends(dataset)
+        returns, complete = returns_to_go(dataset.rewards, ends, g_value)
         out["fqe"] = _fqe(learner, data, ends, returns[complete], start, fqe)
     return strict_json_value(out)  # type: ignore[no-any-return]
 

@@ -9,6 +9,7 @@
       checkpoints/best.pt    the state after the best epoch
       policy.pt              the last epoch's greedy policy (riskmarl.policy)
       summary.json           the final and best rows, totals
+      diagnostics.json       the value diagnostics of the final learner on its data (riskmarl.value_checks)
       tensorboard/           TensorBoard events (if tensorboard is installed and enabled)
 
 :class:`RunFolder` owns these paths: the checks of a folder before a run starts in it
@@ -21,7 +22,7 @@ TensorBoard events (:meth:`RunFolder.save_epoch`). Every file goes through :mod:
 previous version of the file intact).
 
 **What riskmarl may replace.** Only what it recognises as its own: ``config.json`` with
-``"format": "riskmarl-run"``; in a folder with such a config, ``metrics.csv``, ``summary.json``,
+``"format": "riskmarl-run"``; in a folder with such a config, ``metrics.csv``, ``summary.json``, ``diagnostics.json``,
 TensorBoard event files (``tensorboard/events.out.tfevents.*``), and the torch files whose
 ``format`` tag is riskmarl's (``policy.pt``: ``riskmarl-policy``; ``checkpoints/last.pt``,
 ``checkpoints/best.pt``: ``riskmarl-checkpoint``). A folder that holds anything else under one of
@@ -87,9 +88,11 @@ METRICS_COLUMNS = (*ROW_KEYS, *DIAGNOSTIC_KEYS)
 
 #: The names of a run folder.
 CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_FILE = "config.json", "metrics.csv", "summary.json", "policy.pt"
+#: The value diagnostics of the final learner on its data (:func:`riskmarl.value_checks.write_final_checks`).
+DIAGNOSTICS_FILE = "diagnostics.json"
 CHECKPOINTS_DIR, TENSORBOARD_DIR = "checkpoints", "tensorboard"
 LAST_FILE, BEST_FILE = "last.pt", "best.pt"
-RUN_FILES = (CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_FILE)
+RUN_FILES = (CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_FILE, DIAGNOSTICS_FILE)
 RUN_DIRS = (CHECKPOINTS_DIR, TENSORBOARD_DIR)
 #: Files riskmarl's sweeps keep beside a run in its folder (:mod:`riskmarl.experiments.cell`): a
 #: folder holding only these (and no run yet) is a sweep cell about to train, not the user's folder.
@@ -441,7 +444,7 @@ class RunFolder:
             )
 
         owned: list[Path] = []
-        for name in (METRICS_FILE, SUMMARY_FILE, POLICY_FILE):
+        for name in (METRICS_FILE, SUMMARY_FILE, POLICY_FILE, DIAGNOSTICS_FILE):
             path = self.path / name
             if path.is_symlink():
                 owned.append(path)  # the link goes, never its target
@@ -574,6 +577,7 @@ __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "CLI_OPTIONS",
+    "DIAGNOSTICS_FILE",
     "DIAGNOSTIC_KEYS",
     "METRICS_COLUMNS",
     "PYTHON_OPTIONS",

@@ -52,6 +52,7 @@ from riskmarl.policy import QPolicy, observation_box, stored_env
 from riskmarl.runfolder import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
+    DIAGNOSTICS_FILE,
     METRICS_COLUMNS,
     RUN_FORMAT,
     RUN_VERSION,
@@ -62,7 +63,7 @@ from riskmarl.runfolder import (
     seed_global_rngs,
 )
 from riskmarl.validation import check_int, check_seed, replace_config
-from riskmarl.value_checks import EpochProbe
+from riskmarl.value_checks import EpochProbe, write_final_checks
 
 if TYPE_CHECKING:
     from riskmarl.data.dataset import OfflineDataset
@@ -411,6 +412,7 @@ class RunState:
         config = self.config
         meta = {"algo": config.algo, "epoch": len(self.history), "dataset_sha256": self.sha, "seed": config.seed}
         self.learner.policy(self.env, meta).save(self.folder.policy_path)
+        write_final_checks(self.folder.path / DIAGNOSTICS_FILE, self.learner, self.dataset, self.data)  # reads only
         summary = _summary(config, self.sha, self.history, self.best, self.folder.path)
         if self.spec is not None:  # returns in the env's own units; no AoI / power
             summary["env"] = self.spec.ref.text()

@@ -19,9 +19,12 @@ import numpy as np
 import torch
 
 from riskmarl.errors import ConfigError
+from riskmarl.io import atomic_write_json, strict_json_value
 from riskmarl.runfolder import DIAGNOSTIC_KEYS
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
     from riskmarl.data.dataset import OfflineDataset
     from riskmarl.learner import OfflineLearner, Transitions
 
@@ -227,6 +230,43 @@ class EpochProbe:
         return dict(zip(DIAGNOSTIC_KEYS, values, strict=True))
 
 
+def risk_flags(dataset: OfflineDataset) -> np.ndarray | None:
+    """``[T]`` bool: the transitions at which some agent is in the risk region after the step (the
+    UAV world's ``in_risk_region``); None for a dataset without such a flag (PettingZoo datasets
+    store no violation key)."""
+    flags = dataset.infos.get("in_risk_region")
+    if flags is None:
+        return None
+    return np.asarray(np.asarray(flags, dtype=bool).reshape(len(dataset.rewards), -1).any(axis=1))
+
+
+def final_checks(
+    learner: OfflineLearner, dataset: OfflineDataset, data: Transitions, gamma: float | None = None
+) -> dict[str, Any]:
+    """The checks of a learner on all of its data, as plain values (strict JSON: NaN is None):
+    ``value`` (:func:`value_check` on every transition of a complete episode), ``updates``,
+    ``bellman_iterations`` and, for a distributional learner on a dataset with a risk flag, ``tail``
+    (:func:`tail_check`). ``data``: the transitions of ``dataset`` (on the learner's device)."""
+    g_value = learner.config.gamma if gamma is None else float(gamma)
+    z = joint_values(learner, data)
+    returns, complete = returns_to_go(dataset.rewards, episode_ends(dataset), g_value)
+    out: dict[str, Any] = {
+        "gamma": g_value,
+        "value": value_check(z.mean(axis=1), returns, complete).to_dict(),
+        "updates": int(learner.updates),
+        "bellman_iterations": bellman_iterations(learner.updates, learner.config.target_tau),
+    }
+    flags = risk_flags(dataset)
+    if flags is not None and z.shape[1] > 1:
+        out["tail"] = tail_check(z, diagnostic_taus(learner).double().numpy(), dataset.rewards, flags).to_dict()
+    return strict_json_value(out)  # type: ignore[no-any-return]
+
+
+def write_final_checks(path: Path, learner: OfflineLearner, dataset: OfflineDataset, data: Transitions) -> None:
+    """``path`` (a run's ``diagnostics.json``): :func:`final_checks` at the learner's gamma."""
+    atomic_write_json(path, final_checks(learner, dataset, data), sort_keys=False)
+
+
 __all__ = [
     "CHUNK",
     "IMPLICIT_FRACTIONS",
@@ -238,10 +278,13 @@ __all__ = [
     "bellman_iterations",
     "diagnostic_taus",
     "episode_ends",
+    "final_checks",
     "joint_values",
     "probe_rows",
     "quantile_at",
     "returns_to_go",
+    "risk_flags",
     "tail_check",
     "value_check",
+    "write_final_checks",
 ]

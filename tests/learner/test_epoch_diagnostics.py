@@ -97,3 +97,18 @@ def test_rows_without_the_columns_are_written_with_nan(tmp_path: Path) -> None:
     header, rows = _rows(tmp_path / "metrics.csv")
     assert tuple(header) == METRICS_COLUMNS
     assert [rows[0][k] for k in DIAGNOSTIC_KEYS] == ["nan"] * len(DIAGNOSTIC_KEYS)
+
+
+def test_diagnostics_json_at_the_end_of_training(tiny_dataset_file: Path, tiny_dataset: Any, tmp_path: Path) -> None:
+    import json
+
+    from riskmarl.diagnostics import diagnose, learner_from_run
+
+    out = tmp_path / "run"
+    _train(tiny_dataset_file, out)
+    written = json.loads((out / "diagnostics.json").read_text())
+    learner, _ = learner_from_run(out, tiny_dataset)
+    assert written == diagnose(learner, tiny_dataset)
+    assert written["value"]["transitions"] == 300 and "held" in written["tail"]
+    last = _rows(out / "metrics.csv")[1][-1]
+    assert written["bellman_iterations"] == pytest.approx(float(last["bellman_iters"]))
