@@ -210,7 +210,8 @@ class EpochProbe:
     * ``bellman_iters``: :func:`bellman_iterations` of the gradient steps so far, ``U tau``.
 
     ``data`` are the run's transitions (on the learner's device), ``dataset`` the file they came
-    from (for the episode ends: terminal or truncated)."""
+    from (for the episode ends: terminal or truncated). A behaviour cloner's outputs are logits:
+    its ratio and correlation are NaN."""
 
     def __init__(self, dataset: OfflineDataset, data: Transitions, gamma: float) -> None:
         returns, complete = returns_to_go(dataset.rewards, episode_ends(dataset), gamma)
@@ -222,7 +223,7 @@ class EpochProbe:
         """The columns after the learner's latest update (it is only read)."""
         nan = float("nan")
         ratio = corr = nan
-        if self.subset is not None:
+        if self.subset is not None and learner.config.objective != "bc":  # a cloner's outputs are logits
             z = joint_values(learner, self.subset)
             check = value_check(z.mean(axis=1), self.returns, np.ones(self.returns.shape[0], dtype=bool))
             ratio, corr = check.ratio, check.correlation
@@ -246,9 +247,12 @@ def final_checks(
     """The checks of a learner on all of its data, as plain values (strict JSON: NaN is None):
     ``value`` (:func:`value_check` on every transition of a complete episode), ``updates``,
     ``bellman_iterations`` and, for a distributional learner on a dataset with a risk flag, ``tail``
-    (:func:`tail_check`). ``data``: the transitions of ``dataset`` (on the learner's device)."""
+    (:func:`tail_check`). ``data``: the transitions of ``dataset`` (on the learner's device). A
+    behaviour cloner (``objective="bc"``) has no values: its value and tail entries are NaN (None)."""
     g_value = learner.config.gamma if gamma is None else float(gamma)
     z = joint_values(learner, data)
+    if learner.config.objective == "bc":  # a cloner's outputs are logits, not values: nothing to compare
+        z = np.full_like(z, np.nan)
     returns, complete = returns_to_go(dataset.rewards, episode_ends(dataset), g_value)
     out: dict[str, Any] = {
         "gamma": g_value,

@@ -112,3 +112,14 @@ def test_diagnostics_json_at_the_end_of_training(tiny_dataset_file: Path, tiny_d
     assert written["value"]["transitions"] == 300 and "held" in written["tail"]
     last = _rows(out / "metrics.csv")[1][-1]
     assert written["bellman_iterations"] == pytest.approx(float(last["bellman_iters"]))
+
+
+def test_a_behaviour_cloner_has_no_values(tiny_dataset: Any) -> None:
+    from riskmarl.value_checks import final_checks
+
+    learner = OfflineLearner.for_env(learner_config("ma-bc", hidden=(16,)), tiny_dataset.env_config, seed=0)
+    data = transitions_from(tiny_dataset)
+    columns = EpochProbe(tiny_dataset, data, 0.99).columns(learner)
+    assert math.isnan(columns["value_ratio"]) and math.isnan(columns["value_corr"])
+    assert math.isfinite(columns["bellman_iters"])
+    assert final_checks(learner, tiny_dataset, data)["value"]["ratio"] is None

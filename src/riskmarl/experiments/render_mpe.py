@@ -10,7 +10,8 @@ atomically through :mod:`riskmarl.io`, into the experiment's folder ``DIR/mpe/``
   the CVaR_0.15 of the return, with half the 95 % bootstrap interval
   (:func:`riskmarl.experiments.aggregate.estimate`), in the env's units (the episode sum of the
   agents' rewards);
-- ``report.md``: the setting, that table and the dataset's card.
+- ``report.md``: the setting, that table, the runs' value diagnostics
+  (:mod:`riskmarl.experiments.render_values`, from their ``diagnostics.json``) and the dataset's card.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import Any
 
 from riskmarl.experiments.cell import METRICS_FILE, TEST_FILE, run_dir_of
 from riskmarl.experiments.registry import BEHAVIOUR_ROW, MPE_ALGOS, MPE_ENV, MPE_KWARGS, MpeProfile
+from riskmarl.experiments.render_values import CAPTION, VALUE_KEYS, cell_values, value_cells, value_table_columns
 from riskmarl.experiments.report import markdown_table
 from riskmarl.experiments.spec import CellSpec
 from riskmarl.io import atomic_write_csv, atomic_write_text, read_metrics_csv
@@ -41,7 +43,8 @@ def mpe_rows(out: Path, cells: Sequence[CellSpec]) -> list[dict[str, Any]]:
             path = run_dir / TEST_FILE
             if path.is_file():
                 record = json.loads(path.read_text())
-                rows.append({"algo": cell.algo, "seed": cell.seed, **{k: record[k] for k in CSV_COLUMNS[2:]}})
+                values = cell_values(run_dir) or {}  # the run's value diagnostics, where it has them
+                rows.append({"algo": cell.algo, "seed": cell.seed, **{k: record[k] for k in CSV_COLUMNS[2:]}, **values})
         else:
             metrics = read_metrics_csv(run_dir / METRICS_FILE, missing_ok=True)
             if metrics:
@@ -60,6 +63,16 @@ def table_rows(rows: list[dict[str, Any]]) -> list[list[str]]:
         avg = estimate(r["return_avg"] for r in mine)
         cvar = estimate(r["return_cvar"] for r in mine)
         out.append([name, avg.format(2), cvar.format(2), str(avg.n)])
+    return out
+
+
+def value_rows(rows: list[dict[str, Any]]) -> list[list[str]]:
+    """One line per trained algorithm with value diagnostics (:mod:`riskmarl.experiments.render_values`)."""
+    out = []
+    for name in MPE_ALGOS:
+        mine = [r for r in rows if r["algo"] == name and VALUE_KEYS[0] in r]
+        if mine:
+            out.append([name, *value_cells(mine), str(len(mine))])
     return out
 
 
@@ -89,6 +102,12 @@ def write_mpe(root: Path, rows: list[dict[str, Any]], profile: MpeProfile, wall:
             "",
             table,
             "",
+            "## Value diagnostics",
+            "",
+            markdown_table(value_table_columns(), value_rows(rows)) if value_rows(rows) else "No run has them yet.",
+            "",
+            CAPTION,
+            "",
             "## The dataset",
             "",
             "```",
@@ -101,4 +120,4 @@ def write_mpe(root: Path, rows: list[dict[str, Any]], profile: MpeProfile, wall:
     return {"table": table, "csv": root / "mpe.csv", "markdown": root / "mpe.md", "report": root / "report.md"}
 
 
-__all__ = ["CSV_COLUMNS", "mpe_rows", "table_rows", "write_mpe"]
+__all__ = ["CSV_COLUMNS", "mpe_rows", "table_rows", "value_rows", "write_mpe"]

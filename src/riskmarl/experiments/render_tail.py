@@ -1,4 +1,5 @@
-"""The tail diagnostics that end every section of a reproduction's report (:func:`tail_section`).
+"""The tail diagnostics that end every section of a reproduction's report (:func:`tail_section`),
+followed there by the learners' value diagnostics (:mod:`riskmarl.experiments.render_values`).
 
 The paper's claims are about the tail of the returns, and a table of means hides it: per
 algorithm and setting, a table of CVaR at 0.05, 0.15 and 0.25 and of the test episodes worse than
@@ -31,6 +32,7 @@ from riskmarl.experiments.render_parts import (  # the renderers' shared parts
     _label,
     _setting_value,
 )
+from riskmarl.experiments.render_values import value_section
 from riskmarl.experiments.spec import BEHAVIOUR_ALGO
 from riskmarl.experiments.tails import (
     STUCK_KEY,
@@ -185,7 +187,15 @@ def _visits_image(
 
 
 def tail_section(ctx: Context) -> tuple[list[rp.Block], list[Artifact]]:
-    """The tail diagnostics of an experiment (every renderer ends with them): a heading, the tail
+    """What every renderer ends with: the tail diagnostics (:func:`tail_only`), then the value
+    diagnostics of the learners (:func:`riskmarl.experiments.render_values.value_section`)."""
+    blocks, artifacts = tail_only(ctx)
+    value_blocks, value_artifacts = value_section(ctx)
+    return [*blocks, *value_blocks], [*artifacts, *value_artifacts]
+
+
+def tail_only(ctx: Context) -> tuple[list[rp.Block], list[Artifact]]:
+    """The tail diagnostics of an experiment: a heading, the tail
     table (also ``<exp>/tail/<exp>_tail.csv`` and ``.md``), the ECDF of the returns and the visit
     heatmaps (figures ``<exp>/tail/<exp>_ecdf`` and ``<exp>/tail/<exp>_visits``), and the cells
     that have no tail evaluation, with why (the first :data:`MAX_LISTED_MISSING`). Reads
@@ -224,4 +234,4 @@ def tail_section(ctx: Context) -> tuple[list[rp.Block], list[Artifact]]:
     return blocks, artifacts
 
 
-__all__ = ["MAX_LISTED_MISSING", "SETTING_KEYS", "tail_section"]
+__all__ = ["MAX_LISTED_MISSING", "SETTING_KEYS", "tail_only", "tail_section"]
