@@ -4,7 +4,7 @@
 :mod:`riskmarl.learner`: an epoch is one pass over the shuffled dataset (mini-batches
 of ``batch_size``, the last one smaller), followed by a greedy evaluation on ``eval_episodes`` fixed
 test episodes (:mod:`riskmarl.evaluate`). Its files (config.json, metrics.csv, checkpoints/,
-policy.pt, summary.json, tensorboard/), the checks of the out folder, checkpoints and resuming are
+policy.pt, summary.json, diagnostics.json, tensorboard/), the checks of the out folder, checkpoints and resuming are
 :class:`riskmarl.runfolder.RunFolder`'s (``docs/training.md``). ``train(..., resume=True)``
 continues from ``checkpoints/last.pt`` and ends with the same ``metrics.csv`` as an uninterrupted
 run (timing columns aside). This module re-exports the run folder's format names

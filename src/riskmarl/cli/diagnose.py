@@ -55,13 +55,22 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def run(args: argparse.Namespace) -> int:
     # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.data.dataset import load_dataset
+    from riskmarl.evaluate import torch_threads
 
     dataset = load_dataset(args.dataset)
     learner, config = learner_from_run(args.run, dataset)
-    for name in ("eval_episodes", "fqe_iterations", "fqe_steps"):
+    with torch_threads(config.threads):  # the run's own thread count (1 by default), as in training
+        result = _checks(args, dataset, learner, config)
+    print(json_text(result) if args.json else _text(result))
+    return 0
+
+
+def _checks(args: argparse.Namespace, dataset: Any, learner: Any, config: Any) -> dict[str, Any]:
+    """The checks the flags ask for (the run's test episodes and seed for the start states)."""
+    for name, low in (("eval_episodes", 0), ("fqe_iterations", 0), ("fqe_steps", 1)):
         value = getattr(args, name)
-        if value is not None and value < 0:
-            raise ConfigError(f"--{name.replace('_', '-')}: {value}; allowed: an integer >= 0")
+        if value is not None and value < low:
+            raise ConfigError(f"--{name.replace('_', '-')}: {value}; allowed: an integer >= {low}")
     gamma = learner.config.gamma if args.gamma is None else args.gamma
     episodes = config.eval_episodes if args.eval_episodes is None else args.eval_episodes
     env = dataset.env_config if dataset.env_spec is None else dataset.env_spec
@@ -70,13 +79,8 @@ def run(args: argparse.Namespace) -> int:
         start = greedy_start_states(learner, env, episodes, config.eval_seed, config.violation_info, gamma)
     fqe = None
     if args.fqe_iterations:
-        fqe = {"iterations": args.fqe_iterations, "steps": args.fqe_steps or 1, "seed": args.fqe_seed}
-    result = diagnose(learner, dataset, args.gamma, start=start, fqe=fqe)
-    if args.json:
-        print(json_text(result))
-        return 0
-    print(_text(result))
-    return 0
+        fqe = {"iterations": args.fqe_iterations, "steps": args.fqe_steps, "seed": args.fqe_seed}
+    return diagnose(learner, dataset, args.gamma, start=start, fqe=fqe)
 
 
 def _num(value: Any, fmt: str = ".4g") -> str:
