@@ -35,6 +35,17 @@ theta' + tau theta`` every gradient step moves the target by one time constant e
 steps, so ``U`` steps give about ``U tau`` effective refreshes of the target, the number of Bellman
 backups the values can have propagated (a return over ``H`` steps needs about ``H`` of them, fewer
 with ``gamma < 1``: ``1 / (1 - gamma) = 100`` at ``gamma = 0.99``).
+
+**Start states** (:func:`start_state_check`). At the first observation ``s_0`` of each of the
+evaluation's test episodes (its seed, its episodes), the learned value of the greedy policy's own
+action, ``V(s_0) = mean_j Z_j(s_0, pi(s_0))``, against that episode's measured discounted return
+``sum_t gamma^t r_t`` (the training reward): the ratio of their means and their correlation, as
+:func:`value_check`.
+
+**Fitted-Q evaluation** (:mod:`riskmarl.fqe`; Le, Voloshin & Yue 2019). ``Q_{k+1} = argmin_Q
+mean_t (Q(s_t, a_t) - r_t - gamma (1 - d_t) Q_k(s'_t, pi(s'_t)))^2`` from ``Q_0 = 0``, on a fresh
+copy of the learner's network shape: what the data say the greedy policy's value is, beside its
+measured test return and beside what the learner holds.
 """
 
 from __future__ import annotations
@@ -42,7 +53,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -51,163 +62,27 @@ import torch
 
 from riskmarl.errors import CheckpointError, ConfigError
 from riskmarl.io import strict_json_value
+from riskmarl.value_checks import (
+    IMPLICIT_FRACTIONS,
+    TAIL_FRACTIONS,
+    TailCheck,
+    ValueCheck,
+    bellman_iterations,
+    episode_ends,
+    final_checks,
+    joint_values,
+    quantile_at,
+    returns_to_go,
+    risk_flags,
+    tail_check,
+    value_check,
+)
 
 if TYPE_CHECKING:
     from riskmarl.data.dataset import OfflineDataset
+    from riskmarl.evaluate import Env
     from riskmarl.learner import OfflineLearner, Transitions
     from riskmarl.training import TrainConfig
-
-#: The lower fractions at which :func:`tail_check` compares the learned and the data's spreads.
-TAIL_FRACTIONS = (0.05, 0.1, 0.25)
-#: Fractions at which an implicit head is read for diagnostics (the midpoints of 32 bins): fixed,
-#: so that the diagnostics draw nothing from the learner's own fraction generator.
-IMPLICIT_FRACTIONS = 32
-#: Rows per forward pass.
-CHUNK = 4096
-
-
-def returns_to_go(rewards: np.ndarray, ends: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(G [T] float64, complete [T] bool)``: the discounted return-to-go of every transition of a
-    dataset stored in episode order, ``G_t = r_t + gamma (1 - d_t) G_{t+1}`` with ``d_t = ends[t]``
-    (an episode's last transition: terminal or truncated), and whether the transition's episode
-    ends inside the dataset (the rows after the last end belong to an episode the dataset cuts: their
-    ``G`` lacks the rest of the episode, and they are left out of the comparisons)."""
-    r = np.asarray(rewards, dtype=np.float64).reshape(-1)
-    d = np.asarray(ends, dtype=bool).reshape(-1)
-    if r.shape != d.shape:
-        raise ConfigError(f"returns_to_go: {r.shape[0]} rewards and {d.shape[0]} episode ends")
-    if not 0.0 <= float(gamma) <= 1.0:
-        raise ConfigError(f"gamma: {gamma!r}; allowed: a number in [0, 1]")
-    g = np.zeros_like(r)
-    running = 0.0
-    for t in range(r.shape[0] - 1, -1, -1):
-        running = r[t] + (0.0 if d[t] else float(gamma) * running)
-        g[t] = running
-    complete = np.zeros_like(d)
-    ends_at = np.flatnonzero(d)
-    if ends_at.size:
-        complete[: ends_at[-1] + 1] = True
-    return g, complete
-
-
-def _diagnostic_taus(learner: OfflineLearner) -> torch.Tensor:
-    if learner.implicit:
-        n = IMPLICIT_FRACTIONS
-        return (torch.arange(n, dtype=torch.float32) + 0.5) / n
-    return learner.taus.detach().cpu().float()
-
-
-@torch.no_grad()
-def joint_values(learner: OfflineLearner, data: Transitions, actions: torch.Tensor | None = None) -> np.ndarray:
-    """``Z [T, N]``: the joint value (module docstring) of ``actions [T, I]`` (default: the data's own)
-    at the data's observations, per quantile (fixed head: its N quantiles at :attr:`learner.taus`;
-    implicit head: :data:`IMPLICIT_FRACTIONS` midpoints), float64, sorted along N."""
-    # lazy: import cost: torch and h5py only where this runs, not at start-up
-    from riskmarl.losses import action_values, mix
-
-    acts = data.actions if actions is None else actions
-    taus = _diagnostic_taus(learner).to(learner.device)
-    states = data.global_states()[0] if learner.mixer is not None else None
-    out: list[np.ndarray] = []
-    for start in range(0, len(data), CHUNK):
-        obs = data.observations[start : start + CHUNK].to(learner.device)
-        values = learner.net(obs, taus.unsqueeze(0)) if learner.implicit else learner.net(obs)  # [B, I, A, N]
-        per_agent = action_values(values, acts[start : start + CHUNK].to(learner.device))  # [B, I, N]
-        mixing = learner.config.mixing
-        if mixing == "independent":  # each agent estimates the whole team return: their mean
-            joint = per_agent.mean(dim=1)
-        else:  # the learner's own mixing (eqs. (20), (24); QMIX's mixer of the state)
-            online, chunk_states = learner.mixer, None if states is None else states[start : start + CHUNK]
-            bound = None if online is None else (lambda q, m=online, x=chunk_states: m(q, x.to(q.device)))
-            joint = mix(per_agent, mixing, bound).squeeze(1)
-        out.append(joint.double().cpu().numpy())
-    z = np.concatenate(out, axis=0) if out else np.zeros((0, int(taus.numel())))
-    return np.sort(z, axis=1)
-
-
-@dataclass(frozen=True)
-class ValueCheck:
-    """The learned values of the data's actions against the data's discounted returns-to-go."""
-
-    transitions: int  # the transitions compared (those of complete episodes)
-    value_mean: float  # mean_t Q(s_t, a_t)
-    return_mean: float  # mean_t G_t
-    ratio: float  # value_mean / return_mean (NaN if return_mean is 0)
-    correlation: float  # Pearson correlation of Q and G (NaN if either is constant)
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-def value_check(values: np.ndarray, returns: np.ndarray, complete: np.ndarray) -> ValueCheck:
-    """:class:`ValueCheck` of ``values [T]`` (means over quantiles) against ``returns [T]`` on the
-    ``complete [T]`` transitions."""
-    q = np.asarray(values, dtype=np.float64)[complete]
-    g = np.asarray(returns, dtype=np.float64)[complete]
-    n = int(q.size)
-    if n == 0:
-        nan = float("nan")
-        return ValueCheck(0, nan, nan, nan, nan)
-    qm, gm = float(q.mean()), float(g.mean())
-    ratio = qm / gm if gm != 0.0 else float("nan")
-    corr = float("nan")
-    if n > 1 and float(q.std()) > 0.0 and float(g.std()) > 0.0:
-        corr = float(np.corrcoef(q, g)[0, 1])
-    return ValueCheck(n, qm, gm, ratio, corr)
-
-
-@dataclass(frozen=True)
-class TailCheck:
-    """The learned lower tail at the flagged transitions against the spread of their rewards."""
-
-    transitions: int  # flagged transitions
-    fractions: tuple[float, ...]  # TAIL_FRACTIONS
-    learned_spread: tuple[float, ...]  # mean over flagged transitions of Z_tau - Z_0.5
-    reward_spread: tuple[float, ...]  # q_tau(r) - q_0.5(r) over the flagged transitions' rewards
-
-    @property
-    def held(self) -> tuple[float, ...]:
-        """``learned / reward`` spread per fraction: 1 = the learned tail holds the step's own spread;
-        near 0 = it holds none of it (NaN where the rewards do not spread)."""
-        return tuple(
-            (lr / rr) if rr != 0.0 and math.isfinite(rr) else float("nan")
-            for lr, rr in zip(self.learned_spread, self.reward_spread, strict=True)
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        out = asdict(self)
-        out["held"] = list(self.held)
-        return out
-
-
-def quantile_at(z: np.ndarray, taus: np.ndarray, level: float) -> np.ndarray:
-    """``Z_level [T]``: the learned quantile function of each row of ``z [T, N]`` (sorted, at the
-    fractions ``taus [N]``) read at ``level``, linear between the fractions, flat beyond the ends."""
-    t = np.asarray(taus, dtype=np.float64)
-    return np.array([np.interp(level, t, row) for row in z]) if z.shape[0] else np.zeros(0)
-
-
-def tail_check(z: np.ndarray, taus: np.ndarray, rewards: np.ndarray, flags: np.ndarray) -> TailCheck:
-    """:class:`TailCheck` of the learned joint values ``z [T, N]`` at fractions ``taus [N]`` and the
-    rewards ``[T]``, on the transitions where ``flags [T]`` is true."""
-    f = np.asarray(flags, dtype=bool).reshape(-1)
-    zf, rf = np.asarray(z, dtype=np.float64)[f], np.asarray(rewards, dtype=np.float64).reshape(-1)[f]
-    nan = float("nan")
-    if zf.shape[0] == 0:
-        return TailCheck(0, TAIL_FRACTIONS, (nan,) * len(TAIL_FRACTIONS), (nan,) * len(TAIL_FRACTIONS))
-    median = quantile_at(zf, taus, 0.5)
-    learned = tuple(float((quantile_at(zf, taus, lv) - median).mean()) for lv in TAIL_FRACTIONS)
-    r_med = float(np.quantile(rf, 0.5))
-    reward = tuple(float(np.quantile(rf, lv)) - r_med for lv in TAIL_FRACTIONS)
-    return TailCheck(int(zf.shape[0]), TAIL_FRACTIONS, learned, reward)
-
-
-def bellman_iterations(updates: int, target_tau: float) -> float:
-    """Effective target refreshes of ``updates`` gradient steps with a soft update of rate
-    ``target_tau`` every step: ``updates * target_tau`` (module docstring)."""
-    return float(updates) * float(target_tau)
-
-
 
 
 # ------------------------------------------------------------------------------------ a run
@@ -245,53 +120,159 @@ def learner_from_run(run_dir: str | os.PathLike[str], dataset: OfflineDataset) -
     return learner, config
 
 
-def risk_flags(dataset: OfflineDataset) -> np.ndarray | None:
-    """``[T]`` bool: the transitions at which some agent is in the risk region after the step (the
-    UAV world's ``in_risk_region``); None for a dataset without such a flag (PettingZoo datasets
-    store no violation key)."""
-    flags = dataset.infos.get("in_risk_region")
-    if flags is None:
-        return None
-    return np.asarray(np.asarray(flags, dtype=bool).reshape(len(dataset.rewards), -1).any(axis=1))
+@dataclass(frozen=True)
+class StartStates:
+    """The greedy policy's test episodes (the evaluation's, at its seed): their first observations
+    (clipped to the learner's observation box, as the actor sees them), the policy's first joint
+    actions there, the global start states (for a QMIX mixer; else None) and each episode's measured
+    discounted return of the training reward, ``sum_t gamma^t r_t``."""
+
+    observations: torch.Tensor  # [E, S] (shared) or [E, I, O]
+    actions: torch.Tensor  # [E, I] int64
+    states: torch.Tensor | None  # [E, S]
+    returns: np.ndarray  # [E] float64
+    gamma: float
+    seed: int
+
+    def transitions(self) -> Transitions:
+        """The start states as transitions (for :func:`joint_values`; rewards and next states unused)."""
+        # lazy: import cost: torch and h5py only where this runs, not at start-up
+        from riskmarl.learner import Transitions
+
+        zeros = torch.zeros(self.actions.shape[0])
+        obs, st = self.observations, self.states
+        return Transitions(obs, self.actions, zeros, obs, zeros, st, st)
 
 
-def diagnose(learner: OfflineLearner, dataset: OfflineDataset, gamma: float | None = None) -> dict[str, Any]:
+def greedy_start_states(
+    learner: OfflineLearner, env: Env, episodes: int, seed: int, violation_key: str | None, gamma: float
+) -> StartStates:
+    """:class:`StartStates` of ``learner``'s greedy actor on the test episodes ``seed .. seed +
+    episodes - 1`` (:func:`riskmarl.evaluate.rollout`'s: the same episodes the training evaluated)."""
+    # lazy: import cost: torch and h5py only where this runs, not at start-up
+    from riskmarl.envs.batch import make_batch_env
+    from riskmarl.envs.record import record_episodes
+    from riskmarl.evaluate import check_episodes
+
+    check_episodes(episodes, env)
+    actor = learner.actor()
+    first: dict[str, np.ndarray] = {}
+
+    def act(seen: np.ndarray, *mask: np.ndarray) -> np.ndarray:
+        if not first:
+            first["obs"] = np.array(seen, dtype=np.float32, copy=True)
+        return np.asarray(actor(seen, *mask))
+
+    batch_env = make_batch_env(env, episodes, violation_key)
+    try:
+        rec = record_episodes(batch_env, act, int(seed), int(seed), record_states=learner.mixer is not None)
+    finally:
+        batch_env.close()
+    obs = first["obs"]
+    if learner.obs_box is not None:
+        obs = np.clip(obs, learner.obs_box[0], learner.obs_box[1]).astype(np.float32)
+    states = None if rec.states is None else torch.from_numpy(np.ascontiguousarray(rec.states[0]))
+    return StartStates(
+        torch.from_numpy(obs),
+        torch.from_numpy(np.ascontiguousarray(rec.actions[0])),
+        states,
+        rec.discounted_returns(gamma),
+        float(gamma),
+        int(seed),
+    )
+
+
+def start_state_check(learner: OfflineLearner, start: StartStates) -> ValueCheck:
+    """:func:`value_check` of the learned joint value at the test start states, of the greedy
+    policy's own first actions, ``V(s_0) = mean_j Z_j(s_0, pi(s_0))``, against the measured
+    discounted returns of those episodes."""
+    v = joint_values(learner, start.transitions(), start.actions).mean(axis=1)
+    return value_check(v, start.returns, np.ones(v.shape[0], dtype=bool))
+
+
+def diagnose(
+    learner: OfflineLearner,
+    dataset: OfflineDataset,
+    gamma: float | None = None,
+    *,
+    start: StartStates | None = None,
+    fqe: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """Every check of the module docstring for ``learner`` on ``dataset``, as plain values (strict
-    JSON: NaN becomes None, :func:`riskmarl.io.strict_json_value`)."""
+    JSON: NaN becomes None, :func:`riskmarl.io.strict_json_value`). ``start``: also the start-state
+    check (:func:`start_state_check`); ``fqe``: also fitted-Q evaluation
+    (:func:`riskmarl.fqe.fitted_q_evaluation`, these keywords), set beside the measured test return
+    when ``start`` is given."""
     # lazy: import cost: torch and h5py only where this runs, not at start-up
     from riskmarl.learner import transitions_from
 
-    cfg = learner.config
-    g_value = cfg.gamma if gamma is None else float(gamma)
-    data = transitions_from(dataset)
-    z = joint_values(learner, data)
-    ends = np.asarray(dataset.terminals, dtype=bool) | np.asarray(dataset.truncations, dtype=bool)
-    returns, complete = returns_to_go(dataset.rewards, ends, g_value)
-    out: dict[str, Any] = {
-        "gamma": g_value,
-        "value": value_check(z.mean(axis=1), returns, complete).to_dict(),
-        "updates": int(learner.updates),
-        "bellman_iterations": bellman_iterations(learner.updates, cfg.target_tau),
-    }
-    flags = risk_flags(dataset)
-    if flags is not None and z.shape[1] > 1:
-        out["tail"] = tail_check(z, _diagnostic_taus(learner).double().numpy(), dataset.rewards, flags).to_dict()
+    g_value = learner.config.gamma if gamma is None else float(gamma)
+    data = transitions_from(dataset).to(learner.device)
+    out = final_checks(learner, dataset, data, g_value)
+    if start is not None:
+        out["start"] = {
+            **start_state_check(learner, start).to_dict(),
+            "episodes": int(start.returns.shape[0]),
+            "seed": start.seed,
+        }
+    if fqe is not None:
+        ends = episode_ends(dataset)
+        returns, complete = returns_to_go(dataset.rewards, ends, g_value)
+        out["fqe"] = _fqe(learner, data, ends, returns[complete], start, fqe)
     return strict_json_value(out)  # type: ignore[no-any-return]
 
+
+def fqe_scale(returns: np.ndarray, rewards: np.ndarray) -> float:
+    """The unit FQE regresses in: the mean absolute return-to-go, else the mean absolute reward, else 1."""
+    for values in (returns, rewards):
+        a = float(np.abs(np.asarray(values, dtype=np.float64)).mean()) if np.size(values) else 0.0
+        if a > 0.0 and math.isfinite(a):
+            return a
+    return 1.0
+
+
+def _fqe(
+    learner: OfflineLearner,
+    data: Transitions,
+    ends: np.ndarray,
+    returns: np.ndarray,
+    start: StartStates | None,
+    options: dict[str, Any],
+) -> dict[str, Any]:
+    """FQE's estimates, and with the test start states its value there against the measured return."""
+    # lazy: import cost: torch only where this runs, not at start-up
+    from riskmarl.fqe import episode_starts, fitted_q_evaluation, fqe_values
+
+    scale = fqe_scale(returns, data.rewards.cpu().numpy())
+    result, q = fitted_q_evaluation(learner, data, episode_starts(ends), scale, **options)
+    out = result.to_dict()
+    if start is not None:
+        test_value = float(fqe_values(q, start.observations, start.actions, start.states, scale).mean())
+        measured = float(start.returns.mean())
+        out |= {
+            "test_start_value": test_value,
+            "test_return": measured,
+            "test_ratio": test_value / measured if measured != 0.0 else float("nan"),
+        }
+    return out
 
 
 __all__ = [
     "IMPLICIT_FRACTIONS",
     "TAIL_FRACTIONS",
+    "StartStates",
     "TailCheck",
     "ValueCheck",
     "bellman_iterations",
     "diagnose",
+    "fqe_scale",
+    "greedy_start_states",
     "joint_values",
     "learner_from_run",
     "quantile_at",
     "returns_to_go",
     "risk_flags",
+    "start_state_check",
     "tail_check",
     "value_check",
 ]

@@ -9,6 +9,7 @@
       checkpoints/best.pt    the state after the best epoch
       policy.pt              the last epoch's greedy policy (riskmarl.policy)
       summary.json           the final and best rows, totals
+      diagnostics.json       the value diagnostics of the final learner on its data (riskmarl.value_checks)
       tensorboard/           TensorBoard events (if tensorboard is installed and enabled)
 
 :class:`RunFolder` owns these paths: the checks of a folder before a run starts in it
@@ -21,7 +22,7 @@ TensorBoard events (:meth:`RunFolder.save_epoch`). Every file goes through :mod:
 previous version of the file intact).
 
 **What riskmarl may replace.** Only what it recognises as its own: ``config.json`` with
-``"format": "riskmarl-run"``; in a folder with such a config, ``metrics.csv``, ``summary.json``,
+``"format": "riskmarl-run"``; in a folder with such a config, ``metrics.csv``, ``summary.json``, ``diagnostics.json``,
 TensorBoard event files (``tensorboard/events.out.tfevents.*``), and the torch files whose
 ``format`` tag is riskmarl's (``policy.pt``: ``riskmarl-policy``; ``checkpoints/last.pt``,
 ``checkpoints/best.pt``: ``riskmarl-checkpoint``). A folder that holds anything else under one of
@@ -78,21 +79,31 @@ RUN_VERSION = 1
 #: Columns of ``metrics.csv``, in order.
 LOSS_KEYS = ("loss", "td_loss", "cql_loss")
 TIMING_KEYS = ("train_s", "eval_s")
-METRICS_COLUMNS = ("epoch", *LOSS_KEYS, *METRIC_KEYS, *TIMING_KEYS)
+#: The value diagnostics after every epoch (:class:`riskmarl.value_checks.EpochProbe`), the last
+#: columns; rows written before them (an older checkpoint's history) have them as NaN.
+DIAGNOSTIC_KEYS = ("value_ratio", "value_corr", "bellman_iters")
+#: The columns a history row may hold, in order (the test metrics only those the env reports).
+ROW_KEYS = ("epoch", *LOSS_KEYS, *METRIC_KEYS, *TIMING_KEYS)
+METRICS_COLUMNS = (*ROW_KEYS, *DIAGNOSTIC_KEYS)
 #: The columns every row has; the other test metrics are the env's (violations only where it has a key).
 REQUIRED_COLUMNS = ("epoch", *LOSS_KEYS, "return_avg", "return_cvar", *TIMING_KEYS)
 
 
 def metrics_columns(history: Sequence[dict[str, Any]]) -> tuple[str, ...]:
-    """The ``metrics.csv`` columns of ``history``: :data:`METRICS_COLUMNS` that its first row has
-    (all of them before the first epoch)."""
-    return tuple(c for c in METRICS_COLUMNS if c in history[0]) if history else METRICS_COLUMNS
+    """The ``metrics.csv`` columns of ``history``: the :data:`ROW_KEYS` that its first row has (all
+    of them before the first epoch), then the :data:`DIAGNOSTIC_KEYS` when any row has them."""
+    if not history:
+        return METRICS_COLUMNS
+    diagnosed = any(DIAGNOSTIC_KEYS[0] in row for row in history)
+    return tuple(c for c in ROW_KEYS if c in history[0]) + (DIAGNOSTIC_KEYS if diagnosed else ())
 
 #: The names of a run folder.
 CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_FILE = "config.json", "metrics.csv", "summary.json", "policy.pt"
+#: The value diagnostics of the final learner on its data (:func:`riskmarl.value_checks.write_final_checks`).
+DIAGNOSTICS_FILE = "diagnostics.json"
 CHECKPOINTS_DIR, TENSORBOARD_DIR = "checkpoints", "tensorboard"
 LAST_FILE, BEST_FILE = "last.pt", "best.pt"
-RUN_FILES = (CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_FILE)
+RUN_FILES = (CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_FILE, DIAGNOSTICS_FILE)
 RUN_DIRS = (CHECKPOINTS_DIR, TENSORBOARD_DIR)
 #: Files riskmarl's sweeps keep beside a run in its folder (:mod:`riskmarl.experiments.cell`): a
 #: folder holding only these (and no run yet) is a sweep cell about to train, not the user's folder.
@@ -189,7 +200,7 @@ def _check_row(path: Any, name: str, row: Any, epoch: int | None, last: int) -> 
     missing = [k for k in REQUIRED_COLUMNS if k not in row]
     if missing:
         raise CheckpointError(f"{path}: {name}: expected a metrics row, found one without {', '.join(missing)}")
-    bad = next((k for k in METRICS_COLUMNS if k in row and not _is_number(row[k])), None)
+    bad = next((k for k in ROW_KEYS if k in row and not _is_number(row[k])), None)
     if bad is not None:
         raise CheckpointError(f"{path}: {name}.{bad}: expected a number, found {_short(row[bad])}")
     found = row["epoch"]
@@ -284,7 +295,11 @@ class CsvLogger:
         self.path = path
 
     def write(self, history: Sequence[dict[str, Any]]) -> None:
-        write_metrics_csv(self.path, metrics_columns(history), history)
+        columns = metrics_columns(history)
+        nan = dict.fromkeys(DIAGNOSTIC_KEYS, float("nan"))  # absent from rows written before them
+        filled = DIAGNOSTIC_KEYS[0] in columns
+        rows = (nan | row if filled and DIAGNOSTIC_KEYS[0] not in row else row for row in history)
+        write_metrics_csv(self.path, columns, rows)
 
 
 class TensorBoardLogger:
@@ -442,7 +457,7 @@ class RunFolder:
             )
 
         owned: list[Path] = []
-        for name in (METRICS_FILE, SUMMARY_FILE, POLICY_FILE):
+        for name in (METRICS_FILE, SUMMARY_FILE, POLICY_FILE, DIAGNOSTICS_FILE):
             path = self.path / name
             if path.is_symlink():
                 owned.append(path)  # the link goes, never its target
@@ -575,6 +590,8 @@ __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "CLI_OPTIONS",
+    "DIAGNOSTICS_FILE",
+    "DIAGNOSTIC_KEYS",
     "METRICS_COLUMNS",
     "PYTHON_OPTIONS",
     "REQUIRED_COLUMNS",

@@ -4,7 +4,7 @@
 :mod:`riskmarl.learner`: an epoch is one pass over the shuffled dataset (mini-batches
 of ``batch_size``, the last one smaller), followed by a greedy evaluation on ``eval_episodes`` fixed
 test episodes (:mod:`riskmarl.evaluate`). Its files (config.json, metrics.csv, checkpoints/,
-policy.pt, summary.json, tensorboard/), the checks of the out folder, checkpoints and resuming are
+policy.pt, summary.json, diagnostics.json, tensorboard/), the checks of the out folder, checkpoints and resuming are
 :class:`riskmarl.runfolder.RunFolder`'s (``docs/training.md``). ``train(..., resume=True)``
 continues from ``checkpoints/last.pt`` and ends with the same ``metrics.csv`` as an uninterrupted
 run (timing columns aside). This module re-exports the run folder's format names
@@ -52,6 +52,7 @@ from riskmarl.policy import QPolicy, observation_box, stored_env
 from riskmarl.runfolder import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
+    DIAGNOSTICS_FILE,
     METRICS_COLUMNS,
     RUN_FORMAT,
     RUN_VERSION,
@@ -62,6 +63,7 @@ from riskmarl.runfolder import (
     seed_global_rngs,
 )
 from riskmarl.validation import check_int, check_seed, replace_config
+from riskmarl.value_checks import EpochProbe, write_final_checks
 
 if TYPE_CHECKING:
     from riskmarl.data.dataset import OfflineDataset
@@ -359,6 +361,7 @@ class RunState:
             self.learner.to(self.device)
             self.data = self.data.to(self.device)
         self.shuffle = np.random.default_rng(config.seed)
+        self.probe = EpochProbe(self.dataset, self.data, config.learner.gamma)  # metrics.csv's last columns
         self.initial_loss = self.learner.mean_loss(self.data)  # the reference of the divergence warning
         folder = self.folder
         spec_dict = self.learner.spec.to_dict()
@@ -394,6 +397,7 @@ class RunState:
         """Append the next epoch's row, update the best one and save the epoch's files; the row."""
         epoch = len(self.history) + 1
         row = {"epoch": epoch, **losses, **metrics, "train_s": train_s, "eval_s": eval_s}
+        row |= self.probe.columns(self.learner)  # reads the learner only: no other column changes
         self.history.append(row)
         select = self.config.select_by
         is_best = self.best is None or row[select] > self.best[select]
@@ -406,6 +410,7 @@ class RunState:
         config = self.config
         meta = {"algo": config.algo, "epoch": len(self.history), "dataset_sha256": self.sha, "seed": config.seed}
         self.learner.policy(self.env, meta).save(self.folder.policy_path)
+        write_final_checks(self.folder.path / DIAGNOSTICS_FILE, self.learner, self.dataset, self.data)  # reads only
         summary = _summary(config, self.sha, self.history, self.best, self.folder.path)
         if self.spec is not None:  # returns in the env's own units; no AoI / power
             summary["env"] = self.spec.ref.text()
