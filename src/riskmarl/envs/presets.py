@@ -61,20 +61,72 @@ PRESETS: dict[str, EnvConfig] = {
 }
 
 
+# ------------------------------------------------------------------------------ trade-off scenarios
+#: The CVaR level at which the trade-off scenarios are built to disagree with the mean (``cvar:0.1``).
+TRADEOFF_CVAR_LEVEL = 0.1
+
+#: Scenarios beyond the paper in which entering the risk region pays in the mean but not in the
+#: tail: the saving ``s`` of a step in the region lies between its expected penalty ``p_risk P_risk``
+#: and its CVaR_a penalty ``P_risk min(p_risk, a) / a`` (a = :data:`TRADEOFF_CVAR_LEVEL`). The
+#: arithmetic of each is in ``docs/scenarios.md``; :mod:`riskmarl.groundtruth` solves the small
+#: one exactly. Kept apart from :data:`PRESETS` (the paper's scenarios);
+#: :func:`get_preset` and :func:`resolve` know both.
+TRADEOFF_PRESETS: dict[str, EnvConfig] = {
+    # One UAV, 5 x 5 grid, one-cell moves, a three-cell wall x = 2, y in 1..3 between the devices
+    # (0, 2) and (4, 2). lambda' = lambda (2^(E/B) - 1) sigma^2 L_c^2 / g_0 = 2000 x 3.1e-4 = 0.62 per
+    # cell^2 (and per unit of (h / L_c)^2 = 1): serving the far device from the wall's centre (2, 2),
+    # distance 2, costs 5 lambda' = 3.1; from the near side (1, 2), distance 3, 10 lambda' = 6.2. So
+    # s = 3.1 per step in the wall, p P = 1 < s < P min(p, a) / a = 10. Small enough to enumerate.
+    "tradeoff-1uav-small": EnvConfig(
+        n_uavs=1,
+        devices=((0, 2), (4, 2)),
+        grid_size=5,
+        power_weight=2000.0,
+        aoi_max=8,
+        episode_length=50,
+        risk_cells=rectangle(2, 2, 1, 3),
+        p_risk=0.1,
+        risk_penalty=10.0,
+        move_cells=1,
+    ),
+    # The paper's 2-UAV scenario (10 x 10, its region x 3..6, y 2..6, two-cell moves, A_max 100,
+    # 100 steps) with two more devices inside the region, (4, 4) and (5, 4), lambda = 2000 and
+    # P_risk = 10: from on top a region device costs lambda' = 0.62, from the nearest outside cell
+    # (distance 2) 5 lambda' = 3.1, so s = 2.48 per serve, p P = 1 < s < P min(p, a) / a = 10.
+    "tradeoff-2uav": EnvConfig(
+        n_uavs=2,
+        devices=(*PAPER_2UAV_DEVICES, (4, 4), (5, 4)),
+        power_weight=2000.0,
+        p_risk=0.1,
+        risk_penalty=10.0,
+    ),
+}
+
+
+def named_scenarios() -> dict[str, EnvConfig]:
+    """Every scenario known by name: the paper's :data:`PRESETS`, then :data:`TRADEOFF_PRESETS`."""
+    return {**PRESETS, **TRADEOFF_PRESETS}
+
+
+def _unknown_hint(name: str) -> str:
+    close = difflib.get_close_matches(name, list(named_scenarios()), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
 #: The preset a scenario starts from when nothing names one (``--scenario``'s default).
 DEFAULT_PRESET = "paper-2uav"
 
 
 def get_preset(name: str) -> EnvConfig:
-    """The preset config called ``name``; an unknown name lists the known ones."""
-    if name not in PRESETS:
-        close = difflib.get_close_matches(name, list(PRESETS), n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
+    """The preset config called ``name`` (a paper preset or a trade-off scenario); an unknown name
+    lists the known ones."""
+    known = named_scenarios()
+    if name not in known:
         raise ConfigError(
-            f"scenario: unknown name {name!r}{hint}; known: {', '.join(PRESETS)}, or a scenario file "
-            "FILE.toml (see `riskmarl scenario save`)"
+            f"scenario: unknown name {name!r}{_unknown_hint(name)}; known: {', '.join(PRESETS)}, or a scenario file "
+            f"FILE.toml (see `riskmarl scenario save`), or a trade-off scenario ({', '.join(TRADEOFF_PRESETS)})"
         )
-    return PRESETS[name]
+    return known[name]
 
 
 def resolve(scenario: str | os.PathLike[str] | EnvConfig = DEFAULT_PRESET, **overrides: object) -> EnvConfig:
@@ -190,14 +242,14 @@ def _read_scenario_file(path: str | os.PathLike[str]) -> tuple[str, EnvConfig]:
     where = f"{path}: [{SCENARIO_TABLE}]"
     name, fields = scenario_table(data[SCENARIO_TABLE], where)
     name = name or DEFAULT_PRESET
-    if name not in PRESETS:
-        close = difflib.get_close_matches(name, list(PRESETS), n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
+    known = named_scenarios()
+    if name not in known:
         raise ConfigError(
-            f"{where} {NAME_KEY}: {name!r} is not a preset{hint}; allowed in a scenario file: {', '.join(PRESETS)}"
+            f"{where} {NAME_KEY}: {name!r} is not a preset{_unknown_hint(name)}; allowed in a scenario file: "
+            f"{', '.join(known)}"
         )
     try:
-        return name, PRESETS[name].replace(**fields)
+        return name, known[name].replace(**fields)
     except ConfigError as exc:
         raise ConfigError(f"{where} {exc}") from None
 
@@ -216,7 +268,7 @@ def preset_and_overrides(scenario: str | os.PathLike[str]) -> tuple[str, dict[st
         get_preset(str(scenario))
         return str(scenario), {}
     name, env = _read_scenario_file(scenario)
-    base, values = PRESETS[name], env.to_dict()
+    base, values = named_scenarios()[name], env.to_dict()
     return name, {
         f.name: values[f.name] for f in dataclasses.fields(EnvConfig) if getattr(env, f.name) != getattr(base, f.name)
     }
