@@ -12,7 +12,7 @@ from typing import Any
 from riskmarl.cli.common import DEFAULT_SCENARIO, add_config_file, add_scenario_arguments, scenario_from_args
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.data import BEHAVIOURS, behaviour_policy_path, collect_dataset, dataset_card, format_card, load_dataset
-from riskmarl.data.collect import DEFAULT_EPSILON, MAX_COLLECT_BYTES, max_collect_episodes
+from riskmarl.data.collect import DEFAULT_EPSILON, MAX_COLLECT_BYTES, POLICY_TIERS, max_collect_episodes
 from riskmarl.data.online_dqn import OnlineDQNConfig
 from riskmarl.data.pz_collect import collect_pz_dataset
 from riskmarl.data.registry import dataset_root, parse_name, registered_path
@@ -71,7 +71,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help=(
             "behaviour policy: online-dqn (the paper's: independent DQN trained while it acts; its final "
             "networks are saved as FILE.policy.pt), replay (all experience of that run), random (uniform "
-            "actions), expert / medium (epsilon-greedy rollouts of --policy) (default online-dqn)"
+            "actions), expert / medium (epsilon-greedy rollouts of --policy), mixed (rollouts of --policy whose "
+            "exploration rate is drawn per episode, uniform in [0, --epsilon]: from the policy's own choices to "
+            "uniform random ones) (default online-dqn)"
         ),
     )
     p.add_argument(
@@ -96,13 +98,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="where the kept slice starts, as a share of all transitions, in [0, 1) (default 0.5; replay 0)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of everything (default 0)")
-    p.add_argument("--policy", type=Path, default=None, help="policy file rolled out by expert / medium")
+    p.add_argument("--policy", type=Path, default=None, help="policy file rolled out by expert / medium / mixed")
     p.add_argument(
         "--epsilon",
         type=float,
         default=None,
         help=(
-            "exploration rate of expert / medium rollouts, in [0, 1] (default "
+            "exploration rate of expert / medium rollouts, the largest per-episode rate of mixed, in [0, 1] (default "
             + ", ".join(f"{k} {v:g}" for k, v in DEFAULT_EPSILON.items())
             + ")"
         ),
@@ -129,7 +131,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--env-kwargs",
         default=None,
         metavar="JSON",
-        help="keyword arguments of --env as a JSON object, e.g. '{\"N\": 3, \"continuous_actions\": false}'",
+        help='keyword arguments of --env as a JSON object, e.g. \'{"N": 3, "continuous_actions": false}\'',
     )
     p.add_argument(
         "--num-envs",
@@ -230,14 +232,14 @@ def _behaviour_options(args: argparse.Namespace, pettingzoo: bool) -> dict[str, 
     elif dqn or updates is not None:
         flags = f"--{DQN_PREFIX}*" + ("/--updates-per-step" if pettingzoo else "")
         raise ConfigError(f"{flags}: only for online-dqn and replay, found them with {args.behaviour}")
-    if args.behaviour in ("expert", "medium"):
+    if args.behaviour in POLICY_TIERS:
         if args.policy is None:
             raise ConfigError(f"--policy: missing; --behaviour {args.behaviour} rolls out a policy file")
         options["policy"] = args.policy
         if args.epsilon is not None:
             options["epsilon"] = args.epsilon
     elif args.policy is not None or args.epsilon is not None:
-        raise ConfigError(f"--policy/--epsilon: only for expert and medium, found them with {args.behaviour}")
+        raise ConfigError(f"--policy/--epsilon: only for expert, medium and mixed, found them with {args.behaviour}")
     return options
 
 

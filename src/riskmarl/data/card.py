@@ -10,6 +10,10 @@ Definitions (the paper's, see ``docs/datasets.md``):
   are under ``team_return``. Both keep their JSON keys; each also carries a ``label`` (the text
   card's: :data:`TEST_RETURN_LABEL`, :data:`TEAM_RETURN_LABEL`) and a ``description``.
 - **violation rate**: the share of steps at which at least one UAV is in the risk region.
+- **risk events**: ``risk_events``, the penalties drawn (UAV-steps with ``risk_event``);
+  ``risk_event_transitions``, the transitions with at least one; ``violation_transitions``, the
+  transitions with a UAV in the region (the violation key ``in_risk_region``). A learner can tell the
+  tail of entering only from the events its data hold.
 - **action coverage**: the share of the ``n_actions ** I`` joint actions that occur at least once;
   ``per_agent`` gives each UAV's share of its ``n_actions`` actions.
 
@@ -230,6 +234,9 @@ def dataset_card(ds: OfflineDataset) -> dict[str, Any]:
         },
         "violation_rate": float(ds.infos["in_risk_region"].any(axis=1).mean()),
         "risk_event_rate": float(ds.infos["risk_event"].any(axis=1).mean()),
+        "risk_events": int(ds.infos["risk_event"].sum()),
+        "risk_event_transitions": int(ds.infos["risk_event"].any(axis=1).sum()),
+        "violation_transitions": int(ds.infos["in_risk_region"].any(axis=1).sum()),
         "mean_aoi": float(ds.infos["mean_aoi"].mean()),
         "mean_sum_power": float(ds.infos["sum_power"].mean()),
         "action_coverage": {
@@ -278,7 +285,8 @@ def format_card(card: dict[str, Any], title: str = "dataset") -> str:
         f"{sc['n_actions']} actions per UAV, P_risk {sc['risk_penalty']:g}, lambda {sc['power_weight']:g}",
         f"  behaviour       {printable(beh.get('name'))}"
         + (f" (policy file {printable(beh['policy_file'])})" if beh.get("policy_file") else "")
-        + (f", epsilon {_num(beh['epsilon'], 'g')}" if "epsilon" in beh else ""),
+        + (f", epsilon {_num(beh['epsilon'], 'g')}" if "epsilon" in beh and "epsilon_draw" not in beh else "")
+        + (f", epsilon per episode uniform in [0, {_num(beh['epsilon'], 'g')}]" if "epsilon_draw" in beh else ""),
         f"  seed            {'unknown' if card.get('seed') is None else printable(card.get('seed'))}   "
         f"package {printable(card.get('package_version'))}",
     ]
@@ -296,12 +304,23 @@ def format_card(card: dict[str, Any], title: str = "dataset") -> str:
         ),
         f"  violation rate  {100 * card['violation_rate']:.2f} % of steps with a UAV in the risk region "
         f"({100 * card['risk_event_rate']:.2f} % with a risk event)",
+        *_event_lines(card),
         f"  mean AoI        {card['mean_aoi']:.3f}   mean lambda*sum P {card['mean_sum_power']:.4f}",
         f"  action coverage {100 * cov['joint']:.2f} % of joint actions ({cov['distinct_joint_actions']} of "
         f"{cov['joint_actions']}); per UAV " + ", ".join(f"{100 * c:.1f} %" for c in cov["per_agent"]),
         f"  sha256          {printable(card.get('sha256'))}",
     ]
     return "\n".join(lines)
+
+
+def _event_lines(card: dict[str, Any]) -> list[str]:
+    """The card's ``risk events`` line (none for a card written before it had the counts)."""
+    if "risk_events" not in card:
+        return []
+    return [
+        f"  risk events     {card['risk_events']} penalties drawn, in {card['risk_event_transitions']} transitions; "
+        f"{card['violation_transitions']} transitions with a UAV in the risk region"
+    ]
 
 
 def _source_lines(source: Any) -> list[str]:

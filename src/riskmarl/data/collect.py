@@ -12,8 +12,11 @@ Behaviours (``docs/datasets.md`` describes each):
   e.g. the one ``online-dqn`` saves); the two differ only in the default epsilon and in the name
   recorded in the metadata. For a "medium" dataset in the D4RL sense, pass a partially trained
   policy.
+- ``mixed``: the same rollouts with a rate drawn per episode, uniform in ``[0, epsilon]``
+  (:func:`mixed_epsilons`, default ``epsilon`` 1): from the policy's own choices to uniform random
+  ones, so that the data take the policy's option and the others (the UAV world only).
 
-The rollouts that need no learning (random, expert, medium) step up to ``rollout_batch``
+The rollouts that need no learning (random, expert, medium, mixed) step up to ``rollout_batch``
 episodes at once through the batched environment, with one forward pass per step for all of them.
 
 The behaviours are written once for every env (:func:`collect`); the env's stepping is behind a
@@ -43,6 +46,7 @@ from tqdm.auto import tqdm
 from riskmarl import __version__
 from riskmarl.data.dataset import FORMAT_NAME, FORMAT_VERSION, OfflineDataset, save_dataset
 from riskmarl.data.online_dqn import Experience, OnlineDQN, OnlineDQNConfig, run_online_dqn
+from riskmarl.data.slices import slice_metadata, slice_rows
 from riskmarl.envs import EnvConfig, VectorUAVEnv, resolve
 from riskmarl.errors import ConfigError
 from riskmarl.io import atomic_path
@@ -50,7 +54,7 @@ from riskmarl.policy import QPolicy, load_policy, policy_bytes
 from riskmarl.text import memory_text
 from riskmarl.validation import check_int, check_number, check_seed
 
-Behaviour = Literal["online-dqn", "random", "expert", "medium", "replay"]
+Behaviour = Literal["online-dqn", "random", "expert", "medium", "replay", "mixed"]
 BEHAVIOURS: tuple[str, ...] = get_args(Behaviour)
 
 #: Default slice of each behaviour: (fraction, start).
@@ -60,10 +64,13 @@ DEFAULT_SLICE: dict[str, tuple[float, float]] = {
     "expert": (0.16, 0.5),
     "medium": (0.16, 0.5),
     "replay": (1.0, 0.0),
+    "mixed": (0.16, 0.5),
 }
 
-#: Default exploration rate of the epsilon-greedy policy tiers.
-DEFAULT_EPSILON: dict[str, float] = {"expert": 0.05, "medium": 0.3}
+#: Default exploration rate of the epsilon-greedy policy tiers (``mixed``: the largest per-episode rate).
+DEFAULT_EPSILON: dict[str, float] = {"expert": 0.05, "medium": 0.3, "mixed": 1.0}
+#: The behaviours that roll out a policy file.
+POLICY_TIERS = ("expert", "medium", "mixed")
 
 #: Episodes stepped at once by the batched rollouts (random, expert, medium).
 DEFAULT_ROLLOUT_BATCH = 1000
@@ -114,47 +121,10 @@ def behaviour_policy_path(dataset_path: str | os.PathLike[str]) -> Path:
     return path.with_name(path.stem + ".policy.pt") if path.suffix else path.with_name(path.name + ".policy.pt")
 
 
-def slice_rows(total: int, fraction: float, start: float) -> tuple[int, int]:
-    """``(first_row, n_rows)`` of the slice: ``n_rows = round(fraction * total)`` rows from
-    ``first_row = round(start * total)``. E.g. 30,000 transitions, fraction 0.16, start 0.5:
-    rows 15,000 .. 19,799 (4,800 rows); fraction 0.06: 1,800 rows.
-    """
-    check_number("fraction", fraction, 0.0, 1.0, low_open=True)
-    check_number("start", start, 0.0, 1.0, high_open=True)
-    first = round(start * total)
-    n_rows = round(fraction * total)
-    if n_rows < 1:
-        raise ConfigError(
-            f"fraction: {fraction} of {total} transitions is {fraction * total:g} rows; allowed: at least 1 row"
-        )
-    if first + n_rows > total:
-        raise ConfigError(
-            f"fraction: {fraction} starting at start = {start} needs rows {first} .. {first + n_rows - 1} but the "
-            f"run has {total} transitions (rows 0 .. {total - 1}); allowed: fraction + start <= 1"
-        )
-    return first, n_rows
-
-
 # ---------------------------------------------------------------------------------------- rollouts
 ActFn = Callable[[np.ndarray], np.ndarray]  # obs [B, S] -> actions [B, I]
 #: ``(episodes done, episodes)``: how a collection reports its progress (``collect_dataset(progress=...)``).
 ProgressFn = Callable[[int, int], None]
-
-
-def slice_metadata(
-    fraction: float, start: float, first_row: int, n_rows: int, total: int, episodes: int, dones: np.ndarray
-) -> dict[str, Any]:
-    """A dataset's ``metadata["slice"]``: where its rows lie in the behaviour run's ``total``
-    transitions (``dones [total]`` marks the episode ends), and whether its first row starts an episode."""
-    return {
-        "fraction": float(fraction),
-        "start": float(start),
-        "first_row": first_row,
-        "n_rows": n_rows,
-        "total_transitions": total,
-        "episodes": episodes,
-        "first_row_starts_episode": bool(first_row == 0 or dones[first_row - 1]),
-    }
 
 
 def rollout(
@@ -162,7 +132,7 @@ def rollout(
     act: ActFn | None,
     episodes: int,
     seed: int,
-    epsilon: float,
+    epsilon: float | np.ndarray,
     rollout_batch: int = DEFAULT_ROLLOUT_BATCH,
     progress: bool = True,
     desc: str = "collect",
@@ -172,6 +142,7 @@ def rollout(
     Episode ``e`` (0-based) runs in the environment seeded ``seed + e``; up to ``rollout_batch``
     episodes are stepped at once. Exploration draws come from ``numpy.random.default_rng(seed)``,
     one uniform and one random action per agent, step and episode. Rows are in episode order.
+    ``epsilon``: one rate, or one per episode (``[episodes]``, the ``mixed`` tier).
     """
     n_agents, n_actions, length = env_config.n_uavs, env_config.n_actions, env_config.episode_length
     log = Experience.empty(env_config, episodes * length)
@@ -184,9 +155,10 @@ def rollout(
         obs, _ = env.reset(seed=seed + first)  # [b, S]
         rows = (first + np.arange(batch)) * length  # [b] first row of each episode
         ep_return = np.zeros(batch)
+        rate = epsilon if np.ndim(epsilon) == 0 else np.asarray(epsilon)[first : first + batch, None]
         for t in range(length):
             random_actions = rng.integers(0, n_actions, (batch, n_agents))  # [b, I]
-            explore = rng.random((batch, n_agents)) < epsilon  # [b, I]
+            explore = rng.random((batch, n_agents)) < rate  # [b, I]
             actions = random_actions if act is None or explore.all() else np.where(explore, random_actions, act(obs))
             next_obs, reward, term, trunc, info = env.step(actions)
             log.record(rows + t, obs, actions, reward, term, trunc, info)
@@ -197,6 +169,16 @@ def rollout(
         bar.set_postfix(test_return=f"{np.mean(returns) / 1000:.3f}")
     bar.close()
     return log
+
+
+#: Where the ``mixed`` tier draws its rates (apart from the rollout's own stream, ``default_rng(seed)``).
+MIXED_STREAM = "numpy.random.default_rng([seed, 1])"
+
+
+def mixed_epsilons(seed: int, episodes: int, epsilon: float) -> np.ndarray:
+    """``[episodes]`` exploration rates of the ``mixed`` tier: episode ``e`` explores with rate
+    ``epsilon_e ~ U[0, epsilon]``, drawn from :data:`MIXED_STREAM`."""
+    return np.random.default_rng([seed, 1]).uniform(0.0, epsilon, episodes)
 
 
 def _bar(total: int, desc: str, unit: str, progress: bool) -> tqdm:  # type: ignore[type-arg]
@@ -256,6 +238,8 @@ def collect(
     ``stepper`` steps the env (:class:`Stepper`)."""
     if behaviour not in BEHAVIOURS:
         raise ConfigError(f"behaviour: {behaviour!r} is not known; allowed: {', '.join(BEHAVIOURS)}")
+    if behaviour == "mixed" and not hasattr(stepper, "rollout_mixed"):
+        raise ConfigError("behaviour: mixed is for the UAV grid world; allowed here: expert or medium")
     max_rows = stepper.check_episodes(episodes)
     check_seed("seed", seed, episodes)
     fraction, start = resolve_slice(behaviour, fraction, start)
@@ -288,10 +272,12 @@ def collect(
         return _save_dataset_and_policy(dataset, out, policy_path, policy_bytes(agents.policy(meta)))
     act = None
     epsilon = 1.0
-    if behaviour in ("expert", "medium"):
+    if behaviour in POLICY_TIERS:
         source = options.pop("policy", None)
         if source is None:
-            raise ConfigError("policy: missing; the expert and medium behaviours need a policy file (--policy FILE)")
+            raise ConfigError(
+                "policy: missing; the expert, medium and mixed behaviours need a policy file (--policy FILE)"
+            )
         epsilon = options.pop("epsilon", DEFAULT_EPSILON[behaviour])
         check_number("epsilon", epsilon, 0.0, 1.0)
         act, policy_meta = stepper.policy(source)
@@ -301,10 +287,14 @@ def collect(
             behaviour_meta["policy_sha256"] = hashlib.sha256(Path(source).read_bytes()).hexdigest()
         behaviour_meta.update(policy_meta, epsilon=float(epsilon))
     _no_more_options(behaviour, options, extra)
+    run: Any = stepper.rollout
+    if behaviour == "mixed":
+        run = stepper.rollout_mixed  # type: ignore[attr-defined]
+        behaviour_meta["epsilon_draw"] = f"per episode, uniform in [0, epsilon], {MIXED_STREAM}"
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        log = stepper.rollout(act, float(epsilon), episodes, seed, extra, show)
+        log = run(act, float(epsilon), episodes, seed, extra, show)
     finally:
         torch.set_num_threads(threads)
     dataset = slice_dataset(log, stepper, behaviour_meta, fraction, start, episodes, seed, __version__)
@@ -352,13 +342,19 @@ class UAVStepper:
         return log.arrays(), agents
 
     def rollout(
-        self, act: Any, epsilon: float, episodes: int, seed: int, extra: dict[str, int], progress: Progress
+        self, act: Any, epsilon: float | np.ndarray, episodes: int, seed: int, extra: dict[str, int], progress: Progress
     ) -> dict[str, np.ndarray]:
         show_bar, report, desc = progress
         log = rollout(self.env, act, episodes, seed, epsilon, extra["rollout_batch"], show_bar, desc)
         if report is not None:
             report(episodes, episodes)
         return log.arrays()
+
+    def rollout_mixed(
+        self, act: Any, epsilon: float, episodes: int, seed: int, extra: dict[str, int], progress: Progress
+    ) -> dict[str, np.ndarray]:
+        """:meth:`rollout` with the per-episode rates of :func:`mixed_epsilons` (the ``mixed`` tier)."""
+        return self.rollout(act, mixed_epsilons(seed, episodes, epsilon), episodes, seed, extra, progress)
 
     def policy(self, source: Any) -> tuple[ActFn, dict[str, Any]]:
         policy, meta = _policy_option(source, self.env)
@@ -553,6 +549,7 @@ def _no_more_options(behaviour: str, options: dict[str, Any], extra: dict[str, i
             "random": [],
             "expert": ["policy", "epsilon"],
             "medium": ["policy", "epsilon"],
+            "mixed": ["policy", "epsilon"],
         }[behaviour]
         allowed = ", ".join([*extra, *own])
         raise ConfigError(f"{', '.join(sorted(options))}: unknown option of behaviour {behaviour}; allowed: {allowed}")
@@ -564,6 +561,8 @@ __all__ = [
     "DEFAULT_EPSILON",
     "DEFAULT_SLICE",
     "MAX_COLLECT_BYTES",
+    "MIXED_STREAM",
+    "POLICY_TIERS",
     "Behaviour",
     "ProgressFn",
     "Stepper",
@@ -574,6 +573,7 @@ __all__ = [
     "collect_dataset",
     "cut_slice",
     "max_collect_episodes",
+    "mixed_epsilons",
     "resolve_slice",
     "rollout",
     "slice_dataset",
