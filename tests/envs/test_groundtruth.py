@@ -173,3 +173,19 @@ def test_bad_input_is_one_line() -> None:
     with pytest.raises(ConfigError, match="gamma"):
         solve(space, gamma=1.0, horizon="infinite")
     assert math.isnan(region_saving(space, solve(space, "cvar:0.1"), solve(space, "cvar:0.1")))
+
+
+def test_two_uavs_on_the_small_trade_off_scenario() -> None:
+    """tradeoff-2uav-small: 15,625 states x 225 joint actions; one UAV serves the region's device
+    from inside it under the mean, none enters under CVaR_0.1, and the real env agrees."""
+    space = enumerate_states(get_preset("tradeoff-2uav-small"))
+    assert (space.n_states, space.n_joint, len(space.starts)) == (15_625, 225, 16 * 16)
+    mean, cvar = solve(space, "mean"), solve(space, "cvar:0.1")
+    m, c = evaluate_exact(space, mean), evaluate_exact(space, cvar)
+    assert m["violations_pct"] >= 10.0 and c["violations_pct"] == 0.0 == c["risk_events_per_episode"]
+    assert m["return_avg"] > c["return_avg"] and c["return_cvar"] > m["return_cvar"]
+    env = space.env
+    assert env.p_risk * env.risk_penalty < region_saving(space, mean, cvar) < env.risk_penalty
+    sim = simulate(space, mean, episodes=2000, seed=5)
+    for key in ("discounted_return", "violations_pct", "risk_events_per_episode"):
+        assert abs(sim[key] - m[key]) <= 4 * sim[f"{key}_se"] + 1e-9 * max(1.0, abs(m[key])), key

@@ -56,7 +56,11 @@ def _saving_across_the_wall(env: EnvConfig) -> float:
     return float(power[:2].min() - power[2, 2])
 
 
-SAVINGS = {"tradeoff-1uav-small": _saving_across_the_wall, "tradeoff-2uav": _saving_in_region}
+SAVINGS = {
+    "tradeoff-1uav-small": _saving_across_the_wall,
+    "tradeoff-2uav-small": _saving_in_region,
+    "tradeoff-2uav": _saving_in_region,
+}
 
 
 def test_every_trade_off_scenario_has_its_saving() -> None:
@@ -84,6 +88,10 @@ def test_the_documented_numbers() -> None:
     big = get_preset("tradeoff-2uav")
     assert _saving_in_region(big) == pytest.approx(2.48)
     assert set(big.devices) & set(big.risk_cells) == {(4, 4), (5, 4)}
+    two = get_preset("tradeoff-2uav-small")
+    power = power_table(two)[..., 0] * two.power_weight  # the centre device (2, 2)
+    assert (power[2, 2], power[2, 1], power[2, 0]) == pytest.approx((0.62, 1.24, 3.1))
+    assert _saving_in_region(two) == pytest.approx(2.48)
 
 
 def test_the_small_scenario_starts_outside_its_wall() -> None:
@@ -95,7 +103,7 @@ def test_the_small_scenario_starts_outside_its_wall() -> None:
 
 
 def test_an_unknown_name_lists_the_trade_off_scenarios() -> None:
-    with pytest.raises(ConfigError, match=r"tradeoff-1uav-small, tradeoff-2uav"):
+    with pytest.raises(ConfigError, match=r"tradeoff-1uav-small, tradeoff-2uav-small, tradeoff-2uav"):
         get_preset("tradeoff-3uav")
     with pytest.raises(ConfigError, match=r"did you mean 'tradeoff-2uav'"):
         get_preset("tradeof-2uav")

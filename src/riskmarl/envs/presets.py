@@ -89,6 +89,23 @@ TRADEOFF_PRESETS: dict[str, EnvConfig] = {
         risk_penalty=10.0,
         move_cells=1,
     ),
+    # Two UAVs, 5 x 5 grid, one-cell moves, the region the centre 3 x 3 (x, y in 1..3) with a device
+    # at its centre (2, 2) and one at the corner (0, 0). lambda' = 0.62: the centre device costs
+    # lambda' from its own cell, 2 lambda' = 1.24 from (2, 1) next to it (both in the region) and
+    # 5 lambda' = 3.1 from the nearest outside cells (distance 2): s >= 1.86 per serve from the region,
+    # p P = 1.5 < s < P min(p, a) / a = 15. Small enough to enumerate (15,625 states x 225 actions).
+    "tradeoff-2uav-small": EnvConfig(
+        n_uavs=2,
+        devices=((2, 2), (0, 0)),
+        grid_size=5,
+        power_weight=2000.0,
+        aoi_max=5,
+        episode_length=50,
+        risk_cells=rectangle(1, 3, 1, 3),
+        p_risk=0.1,
+        risk_penalty=15.0,
+        move_cells=1,
+    ),
     # The paper's 2-UAV scenario (10 x 10, its region x 3..6, y 2..6, two-cell moves, A_max 100,
     # 100 steps) with two more devices inside the region, (4, 4) and (5, 4), lambda = 2000 and
     # P_risk = 10: from on top a region device costs lambda' = 0.62, from the nearest outside cell
