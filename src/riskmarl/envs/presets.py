@@ -68,8 +68,8 @@ TRADEOFF_CVAR_LEVEL = 0.1
 #: Scenarios beyond the paper in which entering the risk region pays in the mean but not in the
 #: tail: the saving ``s`` of a step in the region lies between its expected penalty ``p_risk P_risk``
 #: and its CVaR_a penalty ``P_risk min(p_risk, a) / a`` (a = :data:`TRADEOFF_CVAR_LEVEL`). The
-#: arithmetic of each is in ``docs/scenarios.md``; :mod:`riskmarl.groundtruth` solves the small
-#: one exactly. Kept apart from :data:`PRESETS` (the paper's scenarios);
+#: arithmetic of each is in ``docs/scenarios.md``; :mod:`riskmarl.groundtruth` solves the two
+#: small ones exactly. Kept apart from :data:`PRESETS` (the paper's scenarios);
 #: :func:`get_preset` and :func:`resolve` know both.
 TRADEOFF_PRESETS: dict[str, EnvConfig] = {
     # One UAV, 5 x 5 grid, one-cell moves, a three-cell wall x = 2, y in 1..3 between the devices
