@@ -89,13 +89,23 @@ def tail_events(n: int, p: float, alpha: float) -> float:
     """GT-4: ``ES_alpha(K)``, the mean of the upper ``alpha`` tail of ``K ~ Binomial(n, p)``
     (``(1 / alpha) int_{1-alpha}^1 F_K^{-1}(u) du``); ``alpha = 1`` gives the mean ``n p``."""
     left, total = alpha, 0.0
+    pmf = binomial_pmf(n, p)
     for k in range(n, -1, -1):  # the largest counts first
-        mass = min(left, math.comb(n, k) * p**k * (1.0 - p) ** (n - k))
+        mass = min(left, float(pmf[k]))
         total += k * mass
         left -= mass
         if left <= 0.0:
             break
     return total / alpha
+
+
+def binomial_pmf(n: int, p: float) -> np.ndarray:
+    """``[n + 1]``: ``P(K = k)`` of ``K ~ Binomial(n, p)``, through log-gamma (no overflow for large ``n``)."""
+    k = np.arange(n + 1)
+    if p <= 0.0 or p >= 1.0:
+        return (k == (n if p >= 1.0 else 0)).astype(np.float64)
+    log_comb = np.array([math.lgamma(n + 1) - math.lgamma(x + 1) - math.lgamma(n - x + 1) for x in range(n + 1)])
+    return np.exp(log_comb + k * math.log(p) + (n - k) * math.log1p(-p))
 
 
 def penalty_per_count(env: EnvConfig, objective: Objective) -> np.ndarray:
@@ -346,7 +356,7 @@ def evaluate_exact(
     values, probs = [], []
     for d, n in zip(det_test.tolist(), counts.tolist(), strict=True):
         j = np.arange(n + 1)
-        pmf = np.array([math.comb(n, int(x)) * env.p_risk**x * (1 - env.p_risk) ** (n - x) for x in j])
+        pmf = binomial_pmf(n, env.p_risk)
         values.append((d - env.risk_penalty / env.n_uavs * j) / 1000.0)
         probs.append(pmf / len(counts))
     return {
@@ -443,6 +453,7 @@ __all__ = [
     "Objective",
     "Solution",
     "StateSpace",
+    "binomial_pmf",
     "enumerate_states",
     "evaluate_exact",
     "ground_truth",

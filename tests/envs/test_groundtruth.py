@@ -12,6 +12,7 @@ from riskmarl.envs.dynamics import UAVTables, transition
 from riskmarl.errors import ConfigError
 from riskmarl.groundtruth import (
     Objective,
+    binomial_pmf,
     enumerate_states,
     evaluate_exact,
     ground_truth,
@@ -59,6 +60,14 @@ def test_the_upper_tail_of_the_event_count() -> None:
     env = get_preset("tradeoff-2uav")
     np.testing.assert_allclose(penalty_per_count(env, Objective.parse("mean")), [0.0, 1.0, 2.0])
     np.testing.assert_allclose(penalty_per_count(env, Objective.parse("cvar:0.1")), [0.0, 10.0, 11.0])
+
+
+def test_the_binomial_probabilities() -> None:
+    np.testing.assert_allclose(binomial_pmf(2, 0.1), [0.81, 0.18, 0.01])
+    np.testing.assert_array_equal(binomial_pmf(3, 0.0), [1, 0, 0, 0])
+    np.testing.assert_array_equal(binomial_pmf(3, 1.0), [0, 0, 0, 1])
+    big = binomial_pmf(5000, 0.1)  # math.comb(5000, 2500) overflows a float
+    assert big.sum() == pytest.approx(1.0) and (big * np.arange(5001)).sum() == pytest.approx(500.0)
 
 
 def test_the_cvar_of_a_discrete_distribution() -> None:
