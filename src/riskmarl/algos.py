@@ -123,6 +123,19 @@ class LearnerConfig:
     target_tau: float = 1e-3
     """Soft target update: target <- (1 - tau) target + tau online after every gradient step; in (0, 1]."""
 
+    target_update_every: int = 0
+    """K >= 0. 0 (every preset): the soft update with ``target_tau`` after every gradient step, as
+    the paper. K > 0, beyond the paper: the target is a hard copy of the online networks every K
+    gradient steps (DQN's schedule; ``target_tau`` is then ignored), so that the number of Bellman
+    iterations a run makes is its gradient steps / K (docs/protocols.md)."""
+
+    reward_scale: float = 1.0
+    """c > 0, beyond the paper (1 in every preset): the loss sees the rewards times c, so that the
+    networks learn c times the return distribution, on a scale at which Adam's steps (about lr per
+    weight, whatever the target's size) and the Huber threshold ``huber_kappa`` fit it. Acting is
+    unchanged: every risk measure is positively homogeneous, rho(c Z) = c rho(Z). The value is stored
+    with the policy; :mod:`riskmarl.diagnostics` divides the learned values by it (docs/protocols.md)."""
+
     grad_clip: float = 1.0
     """Maximal gradient norm of each agent's network (clipped per agent); 0 = no clipping."""
 
@@ -210,6 +223,8 @@ class LearnerConfig:
         check_number("gamma", self.gamma, 0.0, 1.0, high_open=True)
         check_int("batch_size", self.batch_size, 1)
         check_number("target_tau", self.target_tau, 0.0, 1.0, low_open=True)
+        check_int("target_update_every", self.target_update_every, 0, 10**9)
+        check_number("reward_scale", self.reward_scale, 0.0, 1e6, low_open=True)
         check_number("grad_clip", self.grad_clip, 0.0)
         check_number("huber_kappa", self.huber_kappa, 0.0, low_open=True)
         object.__setattr__(self, "hidden", check_hidden("hidden", self.hidden))
@@ -287,8 +302,14 @@ class LearnerConfig:
         check_int("mixer_embed_dim", self.mixer_embed_dim, 1, 4096)
 
     def to_dict(self) -> dict[str, Any]:
+        """The fields as JSON values. The fields added beyond the paper's protocol
+        (:data:`OPTIONAL_FIELDS`) are left out at their defaults, so that the config files of runs
+        that do not use them are what they always were (and old runs still resume)."""
         out = dataclasses.asdict(self)
         out["hidden"] = list(self.hidden)
+        for name, default in OPTIONAL_FIELDS.items():
+            if out[name] == default:
+                del out[name]
         return out
 
     @classmethod
@@ -300,6 +321,11 @@ class LearnerConfig:
 
     def replace(self, **overrides: Any) -> LearnerConfig:
         return replace_config(self, **overrides)  # type: ignore[no-any-return]
+
+
+#: Fields beyond the paper's protocol and their defaults: :meth:`LearnerConfig.to_dict` leaves them
+#: out at these values.
+OPTIONAL_FIELDS: dict[str, Any] = {"target_update_every": 0, "reward_scale": 1.0}
 
 
 @dataclass(frozen=True)

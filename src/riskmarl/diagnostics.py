@@ -122,7 +122,7 @@ def joint_values(learner: OfflineLearner, data: Transitions, actions: torch.Tens
             joint = mix(per_agent, mixing, bound).squeeze(1)
         out.append(joint.double().cpu().numpy())
     z = np.concatenate(out, axis=0) if out else np.zeros((0, int(taus.numel())))
-    return np.sort(z, axis=1)
+    return np.sort(z, axis=1) / float(learner.config.reward_scale)  # in the reward's own units
 
 
 @dataclass(frozen=True)
@@ -202,9 +202,12 @@ def tail_check(z: np.ndarray, taus: np.ndarray, rewards: np.ndarray, flags: np.n
     return TailCheck(int(zf.shape[0]), TAIL_FRACTIONS, learned, reward)
 
 
-def bellman_iterations(updates: int, target_tau: float) -> float:
-    """Effective target refreshes of ``updates`` gradient steps with a soft update of rate
-    ``target_tau`` every step: ``updates * target_tau`` (module docstring)."""
+def bellman_iterations(updates: int, target_tau: float, target_update_every: int = 0) -> float:
+    """Effective target refreshes of ``updates`` gradient steps: ``updates * target_tau`` with a soft
+    update of rate ``target_tau`` every step, ``floor(updates / K)`` with a hard copy every
+    ``K = target_update_every`` steps (module docstring)."""
+    if target_update_every > 0:
+        return float(int(updates) // int(target_update_every))
     return float(updates) * float(target_tau)
 
 
@@ -271,7 +274,7 @@ def diagnose(learner: OfflineLearner, dataset: OfflineDataset, gamma: float | No
         "gamma": g_value,
         "value": value_check(z.mean(axis=1), returns, complete).to_dict(),
         "updates": int(learner.updates),
-        "bellman_iterations": bellman_iterations(learner.updates, cfg.target_tau),
+        "bellman_iterations": bellman_iterations(learner.updates, cfg.target_tau, cfg.target_update_every),
     }
     flags = risk_flags(dataset)
     if flags is not None and z.shape[1] > 1:

@@ -380,7 +380,7 @@ class OfflineLearner:
             values,
             target_next,
             batch.actions,
-            batch.rewards,
+            batch.rewards if cfg.reward_scale == 1.0 else batch.rewards * cfg.reward_scale,
             batch.dones,
             taus=taus,
             gamma=cfg.gamma,
@@ -462,9 +462,13 @@ class OfflineLearner:
         if self.config.optimizer_reset_per_batch:
             self.optimizer.state.clear()  # as a freshly built Adam: step 0, zero moments
         self.optimizer.step()
-        with torch.no_grad():
-            torch._foreach_lerp_(self.target_params, self._online_params, self.config.target_tau)  # type: ignore[arg-type]
         self.updates += 1
+        every = self.config.target_update_every
+        with torch.no_grad():
+            if every == 0:  # the paper's soft update
+                torch._foreach_lerp_(self.target_params, self._online_params, self.config.target_tau)  # type: ignore[arg-type]
+            elif self.updates % every == 0:  # a hard copy every K steps
+                torch._foreach_copy_(self.target_params, self._online_params)  # type: ignore[arg-type]
 
     def train_epoch(self, data: Transitions, rng: np.random.Generator) -> dict[str, float]:
         """One pass over the data in a shuffled order; the transition-weighted mean of the loss terms."""

@@ -49,6 +49,7 @@ from riskmarl.learner import OfflineLearner, transitions_from
 from riskmarl.locks import exclusive
 from riskmarl.nets import NetSpec, make_net
 from riskmarl.policy import QPolicy, observation_box, stored_env
+from riskmarl.protocols import PROTOCOLS
 from riskmarl.runfolder import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
@@ -123,6 +124,12 @@ class TrainConfig:
     (``violations_pct``, :mod:`riskmarl.evaluate`); None: no violation rate (NaN in metrics.csv). Refused on
     UAV datasets, whose violations are the risk region's."""
 
+    protocol: Literal["paper", "converged"] = "paper"
+    """The training protocol the run's learner fields and epochs were set by
+    (:mod:`riskmarl.protocols`, docs/protocols.md): paper (every preset and reproduction: the
+    preset as it is), or converged (beyond the paper: rewards scaled in the loss, hard target
+    copies, more gradient steps; fields and epochs the user sets win)."""
+
     def __post_init__(self) -> None:
         if isinstance(self.learner, dict):
             object.__setattr__(self, "learner", LearnerConfig.from_dict(self.learner))
@@ -144,14 +151,20 @@ class TrainConfig:
         if not isinstance(self.tensorboard, bool):
             raise ConfigError(f"tensorboard: {self.tensorboard!r} is not a boolean")
         check_device_name(self.device)
+        if self.protocol not in PROTOCOLS:
+            raise ConfigError(f"protocol: {self.protocol!r} is not allowed; allowed: {', '.join(PROTOCOLS)}")
         if self.violation_info is not None and (not isinstance(self.violation_info, str) or not self.violation_info):
             raise ConfigError(
                 f"violation_info: {self.violation_info!r} is not an info key; allowed: a non-empty string"
             )
 
     def to_dict(self) -> dict[str, Any]:
+        """The fields as JSON values; ``protocol`` is left out when it is the paper's, so that the
+        config files of paper runs are what they always were."""
         out = dataclasses.asdict(self)
         out["learner"] = self.learner.to_dict()
+        if out["protocol"] == "paper":
+            del out["protocol"]
         return out
 
     @classmethod
@@ -179,6 +192,7 @@ def train_config(
     threads: int = 1,
     tensorboard: bool = True,
     device: str = "cpu",
+    protocol: Literal["paper", "converged"] = "paper",
     **learner_overrides: Any,
 ) -> TrainConfig:
     """A :class:`TrainConfig` from a preset name, with learner fields overridden by keyword."""
@@ -196,6 +210,7 @@ def train_config(
         threads=threads,
         tensorboard=tensorboard,
         device=device,
+        protocol=protocol,
     )
 
 
@@ -231,6 +246,12 @@ def validated_dataset(dataset: OfflineDataset | None, source: str) -> OfflineDat
         raise DatasetError(f"{source}: expected a riskmarl.data.OfflineDataset, found {type(dataset).__name__}")
     validate_dataset(dataset, source)
     return dataset
+
+
+def dataset_rewards(source: str | os.PathLike[str]) -> np.ndarray:
+    """The team rewards ``[T]`` of the dataset file ``source`` (loaded and validated): what a
+    protocol's reward scale is computed from (:func:`riskmarl.protocols.resolve_protocol`)."""
+    return np.asarray(validated_dataset(None, os.fspath(source)).rewards)
 
 
 # ---------------------------------------------------------------------------------- checkpoints

@@ -179,6 +179,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         default=None,
         help="override the profile's episodes of online-DQN experience per dataset",
     )
+    p.add_argument(
+        "--protocol",
+        choices=("paper", "converged"),
+        default="paper",
+        help="training protocol of every cell (docs/protocols.md): paper (default: the paper's, the numbers "
+        "the reports compare with the paper) or converged (beyond the paper; its epochs unless --epochs is given)",
+    )
     add_backend_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -188,7 +195,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         {
             "reproduce": (
                 "experiment", "seeds", "quick", "out", "collect_episodes", "backend", "workers", "address", "stack",
-                "device",
+                "device", "protocol",
             ),
             "train": ("epochs", "eval_episodes"),
         },
@@ -209,6 +216,8 @@ def command_line(args: argparse.Namespace, out: str) -> str:
             parts += ["--" + flag.replace("_", "-"), str(value)]
     if args.stack != 1:
         parts += ["--stack", str(args.stack)]
+    if args.protocol != "paper":
+        parts += ["--protocol", args.protocol]
     if args.backend != "local":
         parts += ["--backend", args.backend]
     return shlex.join(parts)
@@ -236,6 +245,7 @@ def run(args: argparse.Namespace) -> int:
         command=command_line(args, out),
         stack=args.stack,
         device=args.device,
+        protocol=args.protocol,
     )
     for name, table in result.tables.items():
         print(f"{name}:")

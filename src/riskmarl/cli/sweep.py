@@ -92,6 +92,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--epochs", type=int, default=None, help="epochs per cell (default: the learner's, 150)")
     p.add_argument(
+        "--protocol",
+        choices=("paper", "converged"),
+        default=None,
+        help="training protocol of every cell (docs/protocols.md): paper (default: the presets as they are) or "
+        "converged (rewards scaled in the loss, hard target copies, more gradient steps; --epochs and --set "
+        "learner fields win)",
+    )
+    p.add_argument(
         "--eval-episodes", type=int, default=None, help="test episodes after every epoch (default: the learner's, 100)"
     )
     add_backend_arguments(p)
@@ -166,10 +174,12 @@ def build_cells(args: argparse.Namespace) -> list[Any]:
         grid.append(parse_set_values(key, values, classes))
     _refuse_sets(args, grid)
     fixed: dict[str, Any] = {}
-    for flag, name in (("epochs", "epochs"), ("eval_episodes", "eval_episodes"), ("device", "device")):
-        value = getattr(args, flag)
+    for flag, name in (
+        ("epochs", "epochs"), ("eval_episodes", "eval_episodes"), ("device", "device"), ("protocol", "protocol")
+    ):
+        value = getattr(args, flag, None)
         if value is not None:
-            if flag != "device":
+            if flag in ("epochs", "eval_episodes"):
                 check_int(f"--{flag.replace('_', '-')}", value, 1)
             if any(field == name for _, field, _ in grid):
                 raise ConfigError(f"--{flag.replace('_', '-')}: also given with --set {name}; allowed: one of them")

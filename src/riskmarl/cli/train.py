@@ -16,9 +16,10 @@ from riskmarl.algos import ALGORITHMS, LearnerConfig, get_algorithm
 from riskmarl.cli.common import add_config_file
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.io import json_text
+from riskmarl.protocols import resolve_protocol
 from riskmarl.runfolder import CLI_OPTIONS, POLICY_FILE, refusals_name
 from riskmarl.text import printable
-from riskmarl.training import DivergenceWarning, TrainConfig, train
+from riskmarl.training import DivergenceWarning, TrainConfig, dataset_rewards, train
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -81,6 +82,9 @@ def run(args: argparse.Namespace) -> int:
     train_fields = overrides_from_args(args, TrainConfig)
     train_fields = {k: v for k, v in train_fields.items() if k not in ("algo", "dataset", "learner")}
     config = TrainConfig(algo=algo.name, dataset=args.dataset, learner=learner, **train_fields)
+    if config.protocol != "paper":  # its learner fields and epochs, where the command line sets none
+        fixed = set(overrides_from_args(args, LearnerConfig)) | ({"epochs"} & set(train_fields))
+        config = resolve_protocol(config, dataset_rewards(config.dataset), fixed)
     with _divergence_warnings_as_lines(), refusals_name(CLI_OPTIONS):
         summary = train(config, args.out, resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
     if args.json:

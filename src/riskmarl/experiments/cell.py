@@ -129,7 +129,14 @@ def build_train_config(cell: CellSpec, dataset: Path) -> Any:
     train_kw = {k: v for k, v in overrides.items() if k in train_names}
     learner_kw = {k: v for k, v in overrides.items() if k not in train_names}
     train_kw.setdefault("tensorboard", False)
-    return train_config(cell.algo, dataset, seed=cell.seed, **train_kw, **learner_kw)
+    config = train_config(cell.algo, dataset, seed=cell.seed, **train_kw, **learner_kw)
+    if config.protocol != "paper" and dataset.is_file():  # (a placeholder path only validates)
+        # lazy: import cost: torch only where a cell runs, not in the scheduler or the renderers
+        from riskmarl.protocols import resolve_protocol
+        from riskmarl.training import dataset_rewards
+
+        config = resolve_protocol(config, dataset_rewards(dataset), set(learner_kw) | ({"epochs"} & set(train_kw)))
+    return config
 
 
 def validate_for_learner(cells: Sequence[CellSpec]) -> None:

@@ -97,11 +97,14 @@ def reproduce(
     command: str | None = None,
     stack: int = 1,
     device: str | None = None,
+    protocol: str = "paper",
 ) -> ReproduceResult:
     """Run the experiment(s) (``fig4`` ... ``table3`` or ``all``) into ``out`` and write their
     figures, tables and ``out/report.md`` / ``out/report.html``. ``stack``: as
     :func:`~riskmarl.experiments.sweep.run_sweep`'s; ``device``: every training cell's
-    ``TrainConfig.device`` (None: the default, cpu)."""
+    ``TrainConfig.device`` (None: the default, cpu); ``protocol``: every training cell's
+    (:mod:`riskmarl.protocols`; ``paper``, the default, leaves the cells as they are, and the
+    converged protocol sets their epochs unless ``epochs`` is given)."""
     names = experiment_names(experiment)
     profile = resolve_profile(quick, epochs, eval_episodes, collect_episodes)
     n_seeds = profile.seeds if seeds is None else seeds
@@ -116,6 +119,16 @@ def reproduce(
         for cell in cells:
             if cell.kind == "train":
                 cell.learner["device"] = device
+    if protocol != "paper":
+        # lazy: import cost: the learner's protocols (torch-free, but with the learner's config) only here
+        from riskmarl.protocols import get_protocol
+
+        get_protocol(protocol)
+        for cell in cells:
+            if cell.kind == "train":
+                cell.learner["protocol"] = protocol
+                if epochs is None:
+                    cell.learner.pop("epochs", None)
     command = command or " ".join(["riskmarl", *sys.argv[1:]])
     start = time.perf_counter()
     sweep = run_sweep(
@@ -140,6 +153,7 @@ def reproduce(
             "backend": backend,
             "workers": workers,
             "stack": stack,
+            "protocol": protocol,
             "sweep_wall_s": render_start - start,
             "finished_at": datetime.now(UTC).isoformat(timespec="seconds"),
         }
