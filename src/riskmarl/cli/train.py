@@ -17,9 +17,10 @@ from riskmarl.cli.common import add_config_file
 from riskmarl.cli.trust import add_trust_arguments, trust_stored_env
 from riskmarl.configs import add_config_arguments, overrides_from_args
 from riskmarl.io import json_text
+from riskmarl.protocols import resolve_protocol
 from riskmarl.runfolder import CLI_OPTIONS, POLICY_FILE, refusals_name
 from riskmarl.text import printable
-from riskmarl.training import DivergenceWarning, TrainConfig, train
+from riskmarl.training import DivergenceWarning, TrainConfig, dataset_rewards, train
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -87,6 +88,9 @@ def run(args: argparse.Namespace) -> int:
     from riskmarl.data.dataset import dataset_env_spec
 
     trust_stored_env(args, dataset_env_spec(args.dataset), args.dataset)
+    if config.protocol != "paper":  # its learner fields and epochs, where the command line sets none
+        fixed = set(overrides_from_args(args, LearnerConfig)) | ({"epochs"} & set(train_fields))
+        config = resolve_protocol(config, dataset_rewards(config.dataset), fixed)
     with _divergence_warnings_as_lines(), refusals_name(CLI_OPTIONS):
         summary = train(config, args.out, resume=args.resume, overwrite=args.overwrite, progress=not args.no_progress)
     if args.json:
