@@ -230,7 +230,8 @@ class EpochProbe:
             z = joint_values(learner, self.subset)
             check = value_check(z.mean(axis=1), self.returns, np.ones(self.returns.shape[0], dtype=bool))
             ratio, corr = check.ratio, check.correlation
-        values = (ratio, corr, bellman_iterations(learner.updates, learner.config.target_tau, learner.config.target_update_every))
+        cfg = learner.config
+        values = (ratio, corr, bellman_iterations(learner.updates, cfg.target_tau, cfg.target_update_every))
         return dict(zip(DIAGNOSTIC_KEYS, values, strict=True))
 
 
@@ -261,7 +262,9 @@ def final_checks(
         "gamma": g_value,
         "value": value_check(z.mean(axis=1), returns, complete).to_dict(),
         "updates": int(learner.updates),
-        "bellman_iterations": bellman_iterations(learner.updates, learner.config.target_tau, learner.config.target_update_every),
+        "bellman_iterations": bellman_iterations(
+            learner.updates, learner.config.target_tau, learner.config.target_update_every
+        ),
     }
     flags = risk_flags(dataset)
     if flags is not None and z.shape[1] > 1:

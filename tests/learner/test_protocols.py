@@ -103,14 +103,17 @@ def test_the_converged_protocol_by_hand() -> None:
     per_epoch = math.ceil(1000 / resolved.learner.batch_size)
     assert resolved.epochs == math.ceil(protocol.updates / per_epoch)
     # fields the user sets win
-    mine = resolve_protocol(config.replace(epochs=3, learner=config.learner.replace(lr=5e-5)), rewards, {"lr", "epochs"})
+    mine_config = config.replace(epochs=3, learner=config.learner.replace(lr=5e-5))
+    mine = resolve_protocol(mine_config, rewards, {"lr", "epochs"})
     assert mine.epochs == 3 and mine.learner.lr == 5e-5 and mine.learner.reward_scale == 0.5
     # behaviour cloning learns no values: only its steps change
     bc = resolve_protocol(train_config("ma-bc", "d.h5", protocol="converged"), rewards)
     assert bc.learner == get_algorithm("ma-bc").config
 
 
-def test_train_cli_takes_the_protocol(tiny_dataset_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_train_cli_takes_the_protocol(
+    tiny_dataset_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "run"
     code = main(
         ["train", "--algo", "ma-ccqr", "--dataset", str(tiny_dataset_file), "--out", str(out), "--protocol",
