@@ -6,12 +6,14 @@ the measurements that chose the second):
 
 - ``paper``: the paper's (Table II): the preset exactly as it is, for the run's ``epochs``. Every
   paper preset and reproduction uses it, so that their numbers stay what they are.
-- ``converged``: beyond the paper. Rewards are scaled into the loss by
-  ``c = REWARD_UNIT / mean |r|`` over the dataset (:attr:`~riskmarl.algos.LearnerConfig.reward_scale`:
-  the networks learn ``c`` times the return, acting is unchanged), the target network is a hard
-  copy every ``K`` gradient steps (:attr:`~riskmarl.algos.LearnerConfig.target_update_every`) and
-  the learning rate is raised, and the run makes ``U`` gradient steps whatever the dataset's size
-  (the epochs follow: ``ceil(U / ceil(T / B))``), that is ``U / K`` Bellman iterations.
+- ``converged``: beyond the paper. A higher learning rate, a faster soft target update and ``U``
+  gradient steps whatever the dataset's size (the epochs follow: ``ceil(U / ceil(T / B))``), that
+  is ``U tau`` Bellman iterations. Of the variants measured (docs/protocols.md) it is the one whose
+  learned values are on the data's scale. A protocol may also scale the rewards into the loss
+  (``scale_rewards``: ``c = REWARD_UNIT / mean |r|`` over the dataset,
+  :attr:`~riskmarl.algos.LearnerConfig.reward_scale`) and copy the target every ``K`` steps
+  (:attr:`~riskmarl.algos.LearnerConfig.target_update_every`); the measured variants that did so
+  learned values the conservative penalty lifts far above the data's, and none is defined.
 
 The paper's protocol refreshes the target ``updates x tau`` times: 1.9 times in the 50 epochs of
 the 2-UAV setting, so that the learned values hold a few steps of reward (docs/diagnostics.md).
@@ -67,10 +69,9 @@ PROTOCOLS: dict[str, Protocol] = {
     "paper": Protocol("paper", "the paper's (Table II): the preset as it is, for the run's epochs"),
     "converged": Protocol(
         "converged",
-        "rewards scaled to mean |r| = 1 in the loss, a hard target copy every 100 steps, lr 3e-4, "
-        "12,000 gradient steps (120 Bellman iterations)",
-        learner=MappingProxyType({"lr": 3e-4, "target_update_every": 100}),
-        scale_rewards=True,
+        "lr 3e-4, a soft target rate of 0.02 and 12,000 gradient steps (240 Bellman iterations)",
+        learner=MappingProxyType({"lr": 3e-4, "target_tau": 0.02}),
+        scale_rewards=False,
         updates=12_000,
     ),
 }

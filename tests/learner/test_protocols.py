@@ -17,7 +17,7 @@ from riskmarl.data import OfflineDataset
 from riskmarl.diagnostics import bellman_iterations, joint_values
 from riskmarl.errors import ConfigError
 from riskmarl.learner import OfflineLearner, transitions_from
-from riskmarl.protocols import PROTOCOLS, apply_protocol, resolve_protocol, reward_scale_of
+from riskmarl.protocols import PROTOCOLS, Protocol, ProtocolPlan, apply_protocol, resolve_protocol, reward_scale_of
 from riskmarl.training import TrainConfig, train_config
 
 
@@ -93,10 +93,18 @@ def test_the_converged_protocol_by_hand() -> None:
     rewards = np.array([-1.0, -3.0, 0.0, -4.0] * 250)  # T = 1000, mean |r| = 2
     assert reward_scale_of(rewards) == 0.5
     assert reward_scale_of(np.zeros(4)) == 1.0
+    scaling = Protocol("scaled", "a protocol that scales the rewards", {"target_update_every": 50}, True, 100)
+    with_scale = ProtocolPlan("scaled", {"reward_scale": 0.5, "target_update_every": 50}, 100)
+    PROTOCOLS["scaled"] = scaling
+    try:
+        plan = apply_protocol("scaled", get_algorithm("ma-ccqr").config, rewards)
+        assert dict(plan.overrides) == dict(with_scale.overrides) and plan.updates == 100
+    finally:
+        del PROTOCOLS["scaled"]
     protocol = PROTOCOLS["converged"]
     config = train_config("ma-ccqr", "d.h5", protocol="converged")
     resolved = resolve_protocol(config, rewards)
-    assert resolved.learner.reward_scale == 0.5
+    assert resolved.learner.reward_scale == (0.5 if protocol.scale_rewards else 1.0)
     for key, value in protocol.learner.items():
         assert getattr(resolved.learner, key) == value
     assert protocol.updates is not None
@@ -105,7 +113,7 @@ def test_the_converged_protocol_by_hand() -> None:
     # fields the user sets win
     mine_config = config.replace(epochs=3, learner=config.learner.replace(lr=5e-5))
     mine = resolve_protocol(mine_config, rewards, {"lr", "epochs"})
-    assert mine.epochs == 3 and mine.learner.lr == 5e-5 and mine.learner.reward_scale == 0.5
+    assert mine.epochs == 3 and mine.learner.lr == 5e-5 and mine.learner.target_tau == resolved.learner.target_tau
     # behaviour cloning learns no values: only its steps change
     bc = resolve_protocol(train_config("ma-bc", "d.h5", protocol="converged"), rewards)
     assert bc.learner == get_algorithm("ma-bc").config
@@ -122,8 +130,8 @@ def test_train_cli_takes_the_protocol(
     assert code == 0
     config = json.loads((out / "config.json").read_text())["train"]
     assert config["protocol"] == "converged" and config["epochs"] == 1
-    assert config["learner"]["target_update_every"] == PROTOCOLS["converged"].learner["target_update_every"]
-    assert config["learner"]["reward_scale"] > 0
+    for key, value in PROTOCOLS["converged"].learner.items():
+        assert config["learner"][key] == value
     assert TrainConfig.from_dict(config).protocol == "converged"
     capsys.readouterr()
     with pytest.raises(SystemExit):
