@@ -1,7 +1,7 @@
 """Fitted-Q evaluation (FQE) of a learner's greedy policy on its offline data.
 
-Le, Voloshin & Yue (2019), "Batch Policy Learning under Constraints", Algorithm 3 (fitted Q
-evaluation): with ``pi`` the learner's greedy joint policy (its actor: the argmax of the acting
+Le, Voloshin & Yue (2019), "Batch Policy Learning under Constraints" (ICML), fitted Q
+evaluation: with ``pi`` the learner's greedy joint policy (its actor: the argmax of the acting
 measure over the allowed actions), start from ``Q_0 = 0`` and iterate, ``k = 0 .. K - 1``,
 
     y_t     = r_t + gamma (1 - d_t) Q_k(s'_t, pi(s'_t))                  (d_t: terminal)
