@@ -31,7 +31,14 @@ from typing import Any
 
 from riskmarl.configs import add_config_arguments, check_value, overrides_from_args, read_config_file
 from riskmarl.envs import PRESETS, EnvConfig, resolve
-from riskmarl.envs.presets import DEFAULT_PRESET, NAME_KEY, RECTANGLES_KEY, SCENARIO_TABLE, scenario_table
+from riskmarl.envs.presets import (
+    DEFAULT_PRESET,
+    NAME_KEY,
+    RECTANGLES_KEY,
+    SCENARIO_TABLE,
+    TRADEOFF_PRESETS,
+    scenario_table,
+)
 from riskmarl.errors import ConfigError, RiskmarlError
 from riskmarl.text import printable
 
@@ -39,7 +46,10 @@ from riskmarl.text import printable
 DEFAULT_SCENARIO = DEFAULT_PRESET
 
 #: What ``--scenario`` takes, for its help.
-SCENARIO_HELP = f"a preset ({', '.join(PRESETS)}) or a scenario file FILE.toml (`riskmarl scenario save` writes one)"
+SCENARIO_HELP = (
+    f"a preset ({', '.join(PRESETS)}; the trade-off scenarios {', '.join(TRADEOFF_PRESETS)}) or a scenario file "
+    "FILE.toml (`riskmarl scenario save` writes one)"
+)
 
 
 def add_scenario_arguments(
