@@ -32,8 +32,8 @@ import torch
 
 from riskmarl.algos import get_algorithm
 from riskmarl.data import load_dataset
-from riskmarl.diagnostics import (
-    _diagnostic_taus,
+from riskmarl.value_checks import (
+    diagnostic_taus,
     joint_values,
     returns_to_go,
     risk_flags,
@@ -43,11 +43,6 @@ from riskmarl.diagnostics import (
 from riskmarl.evaluate import TEST_SEED, rollout, torch_threads
 from riskmarl.learner import OfflineLearner, transitions_from
 from riskmarl.protocols import PROTOCOLS, apply_protocol
-
-#: Named variants: learner overrides and gradient steps (None: the paper's 50 epochs).
-VARIANTS: dict[str, dict[str, Any]] = {
-    "paper": {"steps": None},
-}
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -112,7 +107,7 @@ def run_one(dataset: Any, algo: str, overrides: dict[str, Any], steps: int, seed
     }
     flags = risk_flags(dataset)
     if flags is not None and z.shape[1] > 1:
-        tail = tail_check(z, _diagnostic_taus(learner).double().numpy(), dataset.rewards, flags)
+        tail = tail_check(z, diagnostic_taus(learner).double().numpy(), dataset.rewards, flags)
         out["tail_held"] = list(tail.held)
         out["tail_learned"] = list(tail.learned_spread)
     return out
