@@ -32,6 +32,9 @@ import torch
 
 from riskmarl.algos import get_algorithm
 from riskmarl.data import load_dataset
+from riskmarl.evaluate import TEST_SEED, rollout, torch_threads
+from riskmarl.learner import OfflineLearner, transitions_from
+from riskmarl.protocols import PROTOCOLS, apply_protocol
 from riskmarl.value_checks import (
     diagnostic_taus,
     joint_values,
@@ -40,9 +43,6 @@ from riskmarl.value_checks import (
     tail_check,
     value_check,
 )
-from riskmarl.evaluate import TEST_SEED, rollout, torch_threads
-from riskmarl.learner import OfflineLearner, transitions_from
-from riskmarl.protocols import PROTOCOLS, apply_protocol
 
 
 def parse_seeds(text: str) -> list[int]:
