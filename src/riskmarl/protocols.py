@@ -113,9 +113,14 @@ def apply_protocol(name: str, config: LearnerConfig, rewards: np.ndarray) -> Pro
 class _RunConfig(TypingProtocol):
     """What :func:`resolve_protocol` reads of a run's config (:class:`riskmarl.training.TrainConfig`)."""
 
-    protocol: str
-    learner: LearnerConfig
-    epochs: int
+    @property
+    def protocol(self) -> str: ...
+
+    @property
+    def learner(self) -> LearnerConfig: ...
+
+    @property
+    def epochs(self) -> int: ...
 
     def replace(self, **overrides: Any) -> Any: ...
 

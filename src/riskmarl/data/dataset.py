@@ -255,11 +255,7 @@ def load_dataset(path: str | os.PathLike[str], expected_env: EnvConfig | PZEnvSp
     ``path`` may also be the name of a registered dataset (``NAMESPACE/NAME-vN``, see
     :mod:`riskmarl.data.registry`): an existing path wins, else the name's file is read.
     """
-    given = os.fspath(path)
-    path = resolve_dataset(given)
-    source = given if path == Path(given) else str(path)
-    if not path.is_file():
-        raise _fail(source, "file", "an existing dataset file", "no such file")
+    path, source = _located(path)
     try:
         with h5py.File(path, "r") as f:
             metadata = _read_metadata(f, source)
@@ -320,12 +316,19 @@ def dataset_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
     return _metadata_of(path)[0]
 
 
-def _metadata_of(path: str | os.PathLike[str]) -> tuple[dict[str, Any], str]:
+def _located(path: str | os.PathLike[str]) -> tuple[Path, str]:
+    """``(file, source)``: the dataset file of a path or registered name (an existing path wins),
+    and how errors name it; a missing file is one line."""
     given = os.fspath(path)
-    path = resolve_dataset(given)
-    source = given if path == Path(given) else str(path)
-    if not path.is_file():
+    found = resolve_dataset(given)
+    source = given if found == Path(given) else str(found)
+    if not found.is_file():
         raise _fail(source, "file", "an existing dataset file", "no such file")
+    return found, source
+
+
+def _metadata_of(path: str | os.PathLike[str]) -> tuple[dict[str, Any], str]:
+    path, source = _located(path)
     try:
         with h5py.File(path, "r") as f:
             metadata = _read_metadata(f, source)
