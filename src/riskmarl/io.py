@@ -217,16 +217,20 @@ def write_metrics_csv(path: PathLike, columns: Sequence[str], rows: Iterable[Map
 
 
 def _number(text: str | None) -> Any:
+    """The number of a CSV cell; an empty or NaN cell is the one object ``math.nan``, so that two
+    rows read from files with no value in the same column compare equal (``nan != nan``, but
+    containers compare an object with itself as equal)."""
     if text is None or text == "":
-        return float("nan")
+        return math.nan
     try:
         return int(text)
     except ValueError:
         pass
     try:
-        return float(text)
+        value = float(text)
     except ValueError:
         return text
+    return math.nan if math.isnan(value) else value
 
 
 def read_metrics_csv(path: PathLike, *, missing_ok: bool = False) -> list[dict[str, Any]]:

@@ -91,11 +91,10 @@ REQUIRED_COLUMNS = ("epoch", *LOSS_KEYS, "return_avg", "return_cvar", *TIMING_KE
 
 def metrics_columns(history: Sequence[dict[str, Any]]) -> tuple[str, ...]:
     """The ``metrics.csv`` columns of ``history``: the :data:`ROW_KEYS` that its first row has (all
-    of them before the first epoch), then the :data:`DIAGNOSTIC_KEYS` when any row has them."""
+    of them before the first epoch), then the :data:`DIAGNOSTIC_KEYS` (NaN in rows without them)."""
     if not history:
         return METRICS_COLUMNS
-    diagnosed = any(DIAGNOSTIC_KEYS[0] in row for row in history)
-    return tuple(c for c in ROW_KEYS if c in history[0]) + (DIAGNOSTIC_KEYS if diagnosed else ())
+    return tuple(c for c in ROW_KEYS if c in history[0]) + DIAGNOSTIC_KEYS
 
 #: The names of a run folder.
 CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_FILE = "config.json", "metrics.csv", "summary.json", "policy.pt"
@@ -297,8 +296,7 @@ class CsvLogger:
     def write(self, history: Sequence[dict[str, Any]]) -> None:
         columns = metrics_columns(history)
         nan = dict.fromkeys(DIAGNOSTIC_KEYS, float("nan"))  # absent from rows written before them
-        filled = DIAGNOSTIC_KEYS[0] in columns
-        rows = (nan | row if filled and DIAGNOSTIC_KEYS[0] not in row else row for row in history)
+        rows = (row if DIAGNOSTIC_KEYS[0] in row else nan | row for row in history)
         write_metrics_csv(self.path, columns, rows)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from riskmarl.algos import ALGORITHMS, LearnerConfig
+from riskmarl.algos import ALGORITHMS, OPTIONAL_FIELDS, LearnerConfig
 from riskmarl.io import json_text
 
 
@@ -26,6 +26,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 #: Fields that only the implicit head reads (shown as "-" for fixed heads).
 IMPLICIT_ONLY = ("n_target_fractions", "fraction_sampling", "n_acting_fractions", "embedding_dim")
+
+
+def full_config(config: LearnerConfig) -> dict[str, object]:
+    """Every field of ``config`` in field order, those :meth:`LearnerConfig.to_dict` leaves out at
+    their defaults (:data:`~riskmarl.algos.OPTIONAL_FIELDS`) included."""
+    d = config.to_dict()
+    return {f.name: d.get(f.name, OPTIONAL_FIELDS.get(f.name)) for f in dataclasses.fields(config)}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     head = ["name", "paper", "eqs.", *(short.get(f, f) for f in fields)]
     rows = []
     for name, a in ALGORITHMS.items():
-        cfg = a.config.to_dict()
+        cfg = full_config(a.config)
         cells = [name, a.paper_name, a.equations]
         for f in fields:
             v = cfg[f]
