@@ -127,7 +127,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--algo", default="ma-ccqr")
     parser.add_argument("--protocol", default="paper", choices=sorted(PROTOCOLS))
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="learner override")
-    parser.add_argument("--steps", type=int, default=None, help="gradient steps (default: the protocol's)")
+    parser.add_argument(
+        "--steps", type=int, default=None, help="gradient steps (default: the protocol's; the paper's: --epochs)"
+    )
+    parser.add_argument("--epochs", type=int, default=50, help="epochs where the protocol keeps them (default 50)")
     parser.add_argument("--seeds", default="0")
     parser.add_argument("--episodes", type=int, default=300)
     parser.add_argument("--label", default="")
@@ -141,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         key, _, value = item.partition("=")
         overrides[key] = parse_value(value)
     steps = args.steps if args.steps is not None else plan.updates
+    if steps is None:  # the paper's protocol: its epochs of the dataset's mini-batches
+        steps = args.epochs * math.ceil(len(dataset.rewards) / base.batch_size)
     for seed in parse_seeds(args.seeds):
         row = run_one(dataset, args.algo, overrides, steps, seed, args.episodes)
         row["protocol"] = args.protocol
